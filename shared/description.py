@@ -1,0 +1,103 @@
+"""What an environment is: actions, features and rewards. Plain data, no bus."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+
+def _finite(name: str, value: float) -> float:
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+class FeatureSpec(BaseModel):
+    """One state feature: its range and whether it takes only integer values."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: str = Field(min_length=1, max_length=64)
+    min: float
+    max: float
+    discrete: bool = True
+
+    @field_validator("min", "max")
+    @classmethod
+    def _finite_bound(cls, v: float) -> float:
+        return _finite("feature bound", v)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> FeatureSpec:
+        if self.min > self.max:
+            raise ValueError(f"feature {self.name!r}: min {self.min} > max {self.max}")
+        return self
+
+    @property
+    def range(self) -> float:
+        return self.max - self.min
+
+
+class EnvSpec(BaseModel):
+    """The contract every agent plans against (the gymnasium 'spaces' of rtmba)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: str = Field(min_length=1, max_length=128)
+    num_actions: int = Field(ge=1, le=1024)
+    action_names: tuple[str, ...] = ()
+    features: tuple[FeatureSpec, ...] = Field(min_length=1, max_length=4096)
+    reward_min: float
+    reward_max: float
+    stochastic: bool = True
+    episodic: bool = True
+
+    @field_validator("reward_min", "reward_max")
+    @classmethod
+    def _finite_reward(cls, v: float) -> float:
+        return _finite("reward bound", v)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> EnvSpec:
+        if self.reward_min > self.reward_max:
+            raise ValueError(f"reward_min {self.reward_min} > reward_max {self.reward_max}")
+        if self.action_names and len(self.action_names) != self.num_actions:
+            raise ValueError(
+                f"action_names has {len(self.action_names)} names for {self.num_actions} actions"
+            )
+        names = [f.name for f in self.features]
+        if len(set(names)) != len(names):
+            raise ValueError(f"feature names repeat: {names}")
+        return self
+
+    @property
+    def dim(self) -> int:
+        return len(self.features)
+
+    @property
+    def lows(self) -> np.ndarray:
+        return np.array([f.min for f in self.features], dtype=np.float64)
+
+    @property
+    def highs(self) -> np.ndarray:
+        return np.array([f.max for f in self.features], dtype=np.float64)
+
+    @property
+    def reward_range(self) -> float:
+        return self.reward_max - self.reward_min
+
+    def qmax(self, gamma: float) -> float:
+        return self.reward_max / (1.0 - gamma)
+
+    def state_problem(self, state: Any) -> str | None:
+        """Why ``state`` does not fit this spec, or None when it does."""
+        values = np.asarray(state, dtype=np.float64)
+        if values.shape != (self.dim,):
+            return f"state has shape {values.shape}, expected ({self.dim},)"
+        if not np.all(np.isfinite(values)):
+            return "state contains NaN or infinity"
+        for i, (f, x) in enumerate(zip(self.features, values, strict=True)):
+            if x < f.min - 1e-9 or x > f.max + 1e-9:
+                return f"feature {i} ({f.name}) = {x} is outside [{f.min}, {f.max}]"
+        return None

@@ -1,0 +1,216 @@
+"""pydantic models of every message on the bus.
+
+Each message carries ``v`` (schema version), ``kind`` and ``run``. Structural checks
+(types, finiteness, shapes) live here; checks that need context (state length against
+the env's description, action range) live in :mod:`shared.validation`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, model_validator
+
+from shared.description import EnvSpec
+
+SCHEMA_VERSION = 1
+
+
+def _finite_float(x: Any) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
+        raise ValueError(f"expected a number, got {type(x).__name__}")
+    value = float(x)
+    if not math.isfinite(value):
+        raise ValueError(f"number must be finite, got {value}")
+    return value
+
+
+FiniteFloat = Annotated[float, BeforeValidator(_finite_float)]
+
+
+def _state_vector(x: Any) -> list[float]:
+    if isinstance(x, np.ndarray):
+        x = x.tolist()
+    if not isinstance(x, (list, tuple)):
+        raise ValueError(f"state must be a list of numbers, got {type(x).__name__}")
+    if len(x) > 4096:
+        raise ValueError(f"state has {len(x)} features, more than 4096")
+    return [_finite_float(v) for v in x]
+
+
+StateVector = Annotated[list[float], BeforeValidator(_state_vector)]
+
+
+def _ndarray(x: Any) -> np.ndarray:
+    if isinstance(x, list):
+        x = np.asarray(x)
+    if not isinstance(x, np.ndarray):
+        raise ValueError(f"expected an array, got {type(x).__name__}")
+    if x.dtype.kind == "f" and not np.all(np.isfinite(x)):
+        raise ValueError("array contains NaN or infinity")
+    return x
+
+
+NDArray = Annotated[
+    np.ndarray, BeforeValidator(_ndarray), PlainSerializer(lambda a: a, return_type=Any)
+]
+
+
+class Message(BaseModel):
+    """Common envelope."""
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, frozen=False)
+    KIND: ClassVar[str] = ""
+
+    v: int = SCHEMA_VERSION
+    kind: str = ""
+    run: str = Field(min_length=1, max_length=128)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_kind(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "kind" not in data:
+            data = {**data, "kind": cls.KIND}
+        return data
+
+    @model_validator(mode="after")
+    def _check_envelope(self) -> Message:
+        if self.v != SCHEMA_VERSION:
+            raise ValueError(f"schema version {self.v} is not {SCHEMA_VERSION}")
+        if self.kind != self.KIND:
+            raise ValueError(f"kind {self.kind!r} where {self.KIND!r} was expected")
+        return self
+
+
+class Description(Message):
+    """An environment's spec plus how it is served on the bus."""
+
+    KIND: ClassVar[str] = "description"
+    env_id: str = Field(min_length=1, max_length=64)
+    spec: EnvSpec
+    max_steps: int = Field(default=1000, ge=1)
+    mode: Literal["lockstep", "free"] = "lockstep"
+    rate_hz: float | None = None
+
+
+class Observation(Message):
+    """One env step's outcome. ``reward`` and ``last_action`` belong to the transition
+    that led here; at step 0 of an episode they are 0 and None."""
+
+    KIND: ClassVar[str] = "observation"
+    env_id: str
+    seq: int = Field(ge=0)
+    episode: int = Field(ge=0)
+    step: int = Field(ge=0)
+    state: StateVector
+    reward: FiniteFloat = 0.0
+    terminated: bool = False
+    truncated: bool = False
+    last_action: int | None = None
+    t: FiniteFloat = 0.0
+
+
+class Action(Message):
+    KIND: ClassVar[str] = "action"
+    actor_id: str
+    seq: int = Field(ge=0, description="seq of the observation this action answers")
+    action: int = Field(ge=0)
+    model_version: int = -1
+    policy_version: int = -1
+    fallback: bool = False
+    t: FiniteFloat = 0.0
+
+
+class Experience(Message):
+    KIND: ClassVar[str] = "experience"
+    actor_id: str
+    seq: int = Field(ge=0)
+    episode: int = Field(ge=0)
+    step: int = Field(ge=0)
+    s: StateVector
+    a: int = Field(ge=0)
+    r: FiniteFloat
+    s2: StateVector
+    terminal: bool
+    truncated: bool = False
+    seed: bool = False
+
+    @model_validator(mode="after")
+    def _same_length(self) -> Experience:
+        if len(self.s) != len(self.s2):
+            raise ValueError(f"s has {len(self.s)} features but s2 has {len(self.s2)}")
+        return self
+
+
+class ExperienceBatch(Message):
+    """Reply to a range query on an actor's experience log, or a set of seed transitions."""
+
+    KIND: ClassVar[str] = "experience_batch"
+    source: str
+    experiences: list[Experience] = Field(max_length=100_000)
+
+
+class ModelSnapshot(Message):
+    """A learner's model. ``model`` is None when it did not change since ``version``;
+    the message then only reports progress (``experience_seq``)."""
+
+    KIND: ClassVar[str] = "model"
+    learner_id: str
+    agent: str
+    version: int = Field(ge=0)
+    experience_seq: int = Field(ge=-1, description="highest contiguous actor seq learned")
+    learned: int = Field(ge=0)
+    model: dict[str, Any] | None = None
+    t: FiniteFloat = 0.0
+
+
+class Policy(Message):
+    """Action values for some states. ``full`` replaces the receiver's table; otherwise
+    rows are merged in."""
+
+    KIND: ClassVar[str] = "policy"
+    planner_id: str
+    version: int = Field(ge=0)
+    model_version: int = -1
+    experience_seq: int = -1
+    root_seq: int = -1
+    rollouts: int = Field(default=0, ge=0)
+    complete: bool = Field(default=False, description="values converged (value iteration)")
+    full: bool = False
+    states: NDArray
+    q: NDArray
+    t: FiniteFloat = 0.0
+
+    @model_validator(mode="after")
+    def _shapes(self) -> Policy:
+        if self.states.ndim != 2 or self.q.ndim != 2:
+            raise ValueError("states and q must be 2-D")
+        if self.states.shape[0] != self.q.shape[0]:
+            raise ValueError(
+                f"{self.states.shape[0]} states but {self.q.shape[0]} rows of action values"
+            )
+        return self
+
+
+class Metrics(Message):
+    KIND: ClassVar[str] = "metrics"
+    service: str
+    id: str
+    values: dict[str, Any]
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.KIND: cls
+    for cls in (
+        Description,
+        Observation,
+        Action,
+        Experience,
+        ExperienceBatch,
+        ModelSnapshot,
+        Policy,
+        Metrics,
+    )
+}
