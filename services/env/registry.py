@@ -1,0 +1,123 @@
+"""Built-in environments by name, with their string options (``--env-opt key=value``).
+
+To add an env: write a factory ``(options: dict[str, Any], seed) -> Environment`` and add
+``name: (factory, {option: Option(...)})`` to ``_REGISTRY``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from services.env.base import Environment
+from services.env.taxi import Taxi
+
+_TRUE = frozenset({"true", "1", "yes", "on"})
+_FALSE = frozenset({"false", "0", "no", "off"})
+
+
+def parse_bool(text: str) -> bool:
+    t = text.strip().lower()
+    if t in _TRUE:
+        return True
+    if t in _FALSE:
+        return False
+    raise ValueError(f"expected one of {sorted(_TRUE | _FALSE)}")
+
+
+def _parse_int(text: str) -> int:
+    return int(text.strip())
+
+
+def _parse_float(text: str) -> float:
+    value = float(text.strip())
+    if value != value or value in (float("inf"), float("-inf")):
+        raise ValueError("expected a finite number")
+    return value
+
+
+_PARSERS: dict[type, Callable[[str], Any]] = {
+    bool: parse_bool,
+    int: _parse_int,
+    float: _parse_float,
+}
+
+
+@dataclass(frozen=True)
+class Option:
+    """One env option: its type (bool, int or float) and what it does (for messages and
+    ``--help``)."""
+
+    kind: type
+    help: str
+
+    def parse(self, value: Any) -> Any:
+        # Values normally arrive as CLI strings; already-typed values (from a TOML file)
+        # are accepted when they are of the right kind.
+        if isinstance(value, str):
+            return _PARSERS[self.kind](value)
+        if self.kind is bool and isinstance(value, bool):
+            return value
+        if self.kind is int and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if self.kind is float and isinstance(value, int | float) and not isinstance(value, bool):
+            return _parse_float(str(value))
+        raise ValueError(f"expected a {self.kind.__name__}, got {type(value).__name__}")
+
+
+Factory = Callable[[dict[str, Any], int | None], Environment]
+
+
+def _make_taxi(opts: dict[str, Any], seed: int | None) -> Environment:
+    return Taxi(stochastic=not opts.get("deterministic", False), fickle=opts.get("fickle"),
+                seed=seed)
+
+
+_REGISTRY: dict[str, tuple[Factory, dict[str, Option]]] = {
+    "taxi": (
+        _make_taxi,
+        {
+            "deterministic": Option(bool, "moves always go as intended (also turns off the "
+                                          "fickle passenger unless fickle is given)"),
+            "fickle": Option(bool, "the passenger may change destination after pickup "
+                                   "(default: on when stochastic)"),
+        },
+    ),
+}
+
+ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
+
+
+def env_options(name: str) -> dict[str, Option]:
+    """The options ``name`` accepts (raises ValueError for an unknown env)."""
+    return _lookup(name)[1]
+
+
+def _lookup(name: str) -> tuple[Factory, dict[str, Option]]:
+    key = name.strip().lower()
+    if key not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r}; available: {', '.join(ENV_NAMES)}")
+    return _REGISTRY[key]
+
+
+def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Environment:
+    """Build env ``name`` with ``options`` parsed per the env's option table."""
+    factory, table = _lookup(name)
+    parsed: dict[str, Any] = {}
+    for raw_key, value in (options or {}).items():
+        key = raw_key.strip().lower()
+        if key not in table:
+            allowed = ", ".join(sorted(table)) or "(none)"
+            raise ValueError(
+                f"env {name!r} has no option {raw_key!r}; allowed options: {allowed}"
+            )
+        option = table[key]
+        try:
+            parsed[key] = option.parse(value)
+        except ValueError as exc:
+            raise ValueError(
+                f"env {name!r} option {raw_key!r}: cannot parse {value!r} as "
+                f"{option.kind.__name__} ({exc})"
+            ) from exc
+    return factory(parsed, seed)

@@ -1,0 +1,173 @@
+"""Dietterich's Taxi, as in ALGORITHMS.md (stochastic moves, fickle passenger).
+
+Grid 5x5, row 0 is the south edge, so "north" increases the row. State
+``[row, col, passenger, destination]`` as float64; passenger 0..3 is a landmark index,
+4 means in the taxi.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from services.env.base import Environment
+from shared.description import EnvSpec, FeatureSpec
+
+NORTH, SOUTH, EAST, WEST, PICKUP, PUTDOWN = range(6)
+ACTION_NAMES = ("north", "south", "east", "west", "pickup", "putdown")
+SIZE = 5
+IN_TAXI = 4
+LANDMARKS: tuple[tuple[int, int], ...] = ((4, 0), (0, 3), (4, 4), (0, 0))
+
+# (row, col) delta of each move action.
+_DELTA = {NORTH: (1, 0), SOUTH: (-1, 0), EAST: (0, 1), WEST: (0, -1)}
+# The two directions a slipping move can take instead.
+_PERPENDICULAR = {NORTH: (EAST, WEST), SOUTH: (EAST, WEST), EAST: (NORTH, SOUTH),
+                  WEST: (NORTH, SOUTH)}
+
+# Vertical walls: (row, west column of the wall). A wall between columns c|c+1 in a row
+# blocks east from c and west from c+1 in that row.
+_WALLS = frozenset({(0, 0), (1, 0), (0, 2), (1, 2), (3, 1), (4, 1)})
+
+MOVE_REWARD = -1.0
+PICKUP_REWARD = -1.0
+ILLEGAL_REWARD = -10.0
+DELIVER_REWARD = 20.0
+SLIP_PROB = 0.2  # total probability a move goes perpendicular (0.1 each side)
+FICKLE_PROB = 0.3
+
+
+def blocked(row: int, col: int, action: int) -> bool:
+    """Whether moving ``action`` from (row, col) hits a wall or the grid's edge."""
+    dr, dc = _DELTA[action]
+    r2, c2 = row + dr, col + dc
+    if not (0 <= r2 < SIZE and 0 <= c2 < SIZE):
+        return True
+    if dc == 1:
+        return (row, col) in _WALLS
+    if dc == -1:
+        return (row, c2) in _WALLS
+    return False
+
+
+class Taxi(Environment):
+    """Taxi with Dietterich's map.
+
+    Moves (N, S, E, W) cost -1 whether or not they succeed; one that hits a wall or the
+    edge leaves the taxi where it is. With ``stochastic`` a move goes as intended with 0.8,
+    else to one of the two perpendicular directions (0.1 each). Pickup costs -1 when the
+    taxi is on the passenger's landmark and the passenger is not yet aboard, else -10 and
+    nothing happens. Putdown with the passenger aboard at the destination gives +20 and ends
+    the episode (the passenger is then at the destination); any other putdown is -10.
+
+    Fickle passenger: a pickup arms the rule; the first *successful* move afterwards, i.e.
+    the first move whose (possibly slipped) direction actually changed the taxi's position,
+    disarms it and with probability 0.3 changes the destination to one of the three other
+    landmarks, chosen uniformly. Moves into walls do not count, so the rule always fires
+    exactly once per pickup once the taxi moves (as the reference implementation does).
+    """
+
+    def __init__(
+        self, stochastic: bool = True, fickle: bool | None = None, seed: int | None = None
+    ) -> None:
+        self.stochastic = bool(stochastic)
+        # A deterministic taxi is meant to be fully predictable, so it drops the fickle
+        # passenger too unless asked for explicitly.
+        self.fickle = self.stochastic if fickle is None else bool(fickle)
+        self._rng = np.random.default_rng(seed)
+        self._spec = EnvSpec(
+            name="taxi",
+            num_actions=6,
+            action_names=ACTION_NAMES,
+            features=(
+                FeatureSpec(name="row", min=0, max=SIZE - 1),
+                FeatureSpec(name="col", min=0, max=SIZE - 1),
+                FeatureSpec(name="passenger", min=0, max=IN_TAXI),
+                FeatureSpec(name="destination", min=0, max=len(LANDMARKS) - 1),
+            ),
+            reward_min=ILLEGAL_REWARD,
+            reward_max=DELIVER_REWARD,
+            stochastic=self.stochastic or self.fickle,
+            episodic=True,
+        )
+        self._row = self._col = self._pass = self._dest = 0
+        self._fickle_armed = False
+        self._started = False
+        self._done = False
+
+    @property
+    def spec(self) -> EnvSpec:
+        return self._spec
+
+    def _obs(self) -> np.ndarray:
+        return np.array([self._row, self._col, self._pass, self._dest], dtype=np.float64)
+
+    def set_state(self, state: Any) -> None:
+        """Put the taxi in ``state`` (for tests and planners checking the true model);
+        the fickle rule is disarmed."""
+        values = np.asarray(state, dtype=np.float64)
+        problem = self._spec.state_problem(values)
+        if problem is None and not np.all(values == np.round(values)):
+            problem = "features must be integers"
+        if problem is not None:
+            raise ValueError(f"invalid taxi state {values.tolist()}: {problem}")
+        self._row, self._col, self._pass, self._dest = (int(v) for v in values)
+        self._fickle_armed = False
+        self._started = True
+        self._done = False
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        rng = self._rng
+        self._row = int(rng.integers(SIZE))
+        self._col = int(rng.integers(SIZE))
+        self._pass = int(rng.integers(len(LANDMARKS)))
+        # Destination uniform among the other three landmarks.
+        self._dest = (self._pass + int(rng.integers(1, len(LANDMARKS)))) % len(LANDMARKS)
+        self._fickle_armed = False
+        self._started = True
+        self._done = False
+        return self._obs(), {}
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._started:
+            raise RuntimeError("Taxi.step() called before reset()")
+        if self._done:
+            raise RuntimeError("Taxi.step() called after the episode terminated; call reset()")
+        a = int(action)
+        if a != action or not 0 <= a < 6:
+            raise ValueError(f"action must be an integer in 0..5, got {action!r}")
+        if a in _DELTA:
+            return self._move(a)
+        if a == PICKUP:
+            if self._pass != IN_TAXI and (self._row, self._col) == LANDMARKS[self._pass]:
+                self._pass = IN_TAXI
+                self._fickle_armed = self.fickle
+                return self._obs(), PICKUP_REWARD, False, False, {}
+            return self._obs(), ILLEGAL_REWARD, False, False, {}
+        # PUTDOWN
+        if self._pass == IN_TAXI and (self._row, self._col) == LANDMARKS[self._dest]:
+            self._pass = self._dest
+            self._done = True
+            return self._obs(), DELIVER_REWARD, True, False, {}
+        return self._obs(), ILLEGAL_REWARD, False, False, {}
+
+    def _move(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        direction = action
+        if self.stochastic:
+            u = self._rng.random()
+            if u < SLIP_PROB:
+                left, right = _PERPENDICULAR[action]
+                direction = left if u < SLIP_PROB / 2 else right
+        if not blocked(self._row, self._col, direction):
+            dr, dc = _DELTA[direction]
+            self._row += dr
+            self._col += dc
+            if self._fickle_armed:
+                self._fickle_armed = False
+                if self._rng.random() < FICKLE_PROB:
+                    shift = int(self._rng.integers(1, len(LANDMARKS)))
+                    self._dest = (self._dest + shift) % len(LANDMARKS)
+        return self._obs(), MOVE_REWARD, False, False, {}
