@@ -1,0 +1,3 @@
+from rtmba.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,208 @@
+"""The ``rtmba`` command: a whole run, or any one service on its own."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from shared.config import Config, ConfigError, load
+
+AGENT_PLANNERS = {"rmax": "value_iteration", "texplore": "uct"}
+
+
+def _key_value(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"{text!r} is not key=value (e.g. deterministic=true)")
+    return key.strip(), value.strip()
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} must be greater than 0")
+    return value
+
+
+def _bus_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="TOML configuration file (see deploy/single-host.toml)")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="router endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--run", dest="run_name", metavar="NAME",
+                   help="run name: the key prefix rtmba/<NAME>/ shared by one run's services")
+    p.add_argument("--run-dir", metavar="DIR",
+                   help="directory for logs, metrics, checkpoints (optional for services)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rtmba",
+        description="Real-time model-based reinforcement learning over zenoh.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="start a router and all four services; run N episodes")
+    run.add_argument("--config", help="TOML configuration file; flags override it")
+    run.add_argument("--env", help="environment name (taxi)")
+    run.add_argument("--env-opt", action="append", type=_key_value, default=[],
+                     metavar="KEY=VALUE", help="environment option, e.g. deterministic=true")
+    run.add_argument("--agent", choices=sorted(AGENT_PLANNERS), help="agent (default rmax)")
+    run.add_argument("--episodes", type=_positive_int, help="stop after this many episodes")
+    run.add_argument("--seed", type=int, help="random seed for every service")
+    timing = run.add_mutually_exclusive_group()
+    timing.add_argument("--rate", type=_positive_float, metavar="HZ",
+                        help="real-time mode: actor control rate (default 10 Hz)")
+    timing.add_argument("--rollouts", type=_positive_int, metavar="K",
+                        help="budgeted mode: act after K planning updates from the current state")
+    run.add_argument("--max-steps", type=_positive_int, help="per-episode step cap (1000)")
+    run.add_argument("--env-mode", choices=["lockstep", "free"],
+                     help="lockstep (default) or free-running env")
+    run.add_argument("--env-rate", type=_positive_float, metavar="HZ",
+                     help="free-running env step rate")
+    run.add_argument("--run-dir", metavar="DIR",
+                     help="results directory (default runs/<timestamp>-<env>-<agent>)")
+    run.add_argument("--name", metavar="RUN", help="run name on the bus (default from the dir)")
+    run.add_argument("--port", type=int, help="router TCP port on 127.0.0.1 (default: a free one)")
+    run.add_argument("--timeout", type=_positive_float, metavar="S",
+                     help="give up (exit 1) if the episodes are not done after S seconds")
+    run.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
+
+    router = sub.add_parser("router", help="a zenoh router")
+    router.add_argument("--config")
+    router.add_argument("--listen", action="append", metavar="ENDPOINT",
+                        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    router.add_argument("--run-dir", help=argparse.SUPPRESS)
+
+    env = sub.add_parser("env", help="serve an environment on the bus")
+    _bus_args(env)
+    env.add_argument("--id", help="env id (default env0)")
+    env.add_argument("--name", dest="env_name", help="environment name (taxi)")
+    env.add_argument("--env-opt", action="append", type=_key_value, default=[],
+                     metavar="KEY=VALUE")
+    env.add_argument("--mode", choices=["lockstep", "free"])
+    env.add_argument("--rate", type=_positive_float, metavar="HZ", help="free-running rate")
+    env.add_argument("--max-steps", type=_positive_int)
+    env.add_argument("--episodes", type=_positive_int)
+    env.add_argument("--seed", type=int)
+
+    actor = sub.add_parser("actor", help="the control loop")
+    _bus_args(actor)
+    actor.add_argument("--id")
+    actor.add_argument("--env-id")
+    timing = actor.add_mutually_exclusive_group()
+    timing.add_argument("--rate", type=_positive_float, metavar="HZ")
+    timing.add_argument("--rollouts", type=_positive_int, metavar="K")
+    actor.add_argument("--seed", type=int)
+
+    learner = sub.add_parser("learner", help="model learning")
+    _bus_args(learner)
+    learner.add_argument("--id")
+    learner.add_argument("--env-id")
+    learner.add_argument("--agent", choices=sorted(AGENT_PLANNERS))
+    learner.add_argument("--seed", type=int)
+
+    planner = sub.add_parser("planner", help="planning")
+    _bus_args(planner)
+    planner.add_argument("--id")
+    planner.add_argument("--env-id")
+    planner.add_argument("--algorithm", choices=sorted(set(AGENT_PLANNERS.values())))
+    planner.add_argument("--seed", type=int)
+    return parser
+
+
+def _common_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if getattr(args, "connect", None):
+        out["bus.connect"] = args.connect
+    if getattr(args, "run_name", None):
+        out["run.name"] = args.run_name
+    if getattr(args, "run_dir", None):
+        out["run.dir"] = args.run_dir
+    return out
+
+
+def service_config(args: argparse.Namespace) -> Config:
+    o = _common_overrides(args)
+    cmd = args.command
+    if cmd == "router":
+        if args.listen:
+            o["router.listen"] = args.listen
+    elif cmd == "env":
+        o.update({"env.id": args.id, "env.name": args.env_name, "env.mode": args.mode,
+                  "env.rate_hz": args.rate, "env.max_steps": args.max_steps,
+                  "env.episodes": args.episodes, "env.seed": args.seed})
+        if args.env_opt:
+            o["env.options"] = dict(args.env_opt)
+    elif cmd == "actor":
+        o.update({"actor.id": args.id, "actor.env_id": args.env_id, "actor.rate_hz": args.rate,
+                  "actor.rollouts": args.rollouts, "actor.seed": args.seed})
+    elif cmd == "learner":
+        o.update({"learner.id": args.id, "actor.env_id": args.env_id,
+                  "learner.agent": args.agent, "learner.seed": args.seed})
+    elif cmd == "planner":
+        o.update({"planner.id": args.id, "actor.env_id": args.env_id,
+                  "planner.algorithm": args.algorithm, "planner.seed": args.seed})
+    return load(args.config, o)
+
+
+def run_service(args: argparse.Namespace) -> int:
+    cfg = service_config(args)
+    run, bus, run_dir = cfg.run.name, cfg.bus, cfg.run.dir
+    if args.command == "router":
+        from services.router import serve as serve_router
+
+        serve_router(cfg.router)
+    elif args.command == "env":
+        from services.env.registry import make_env
+        from services.env.service import serve as serve_env
+
+        env = make_env(cfg.env.name, cfg.env.options, cfg.env.seed)
+        serve_env(env, cfg.env, run, bus, run_dir)
+    elif args.command == "actor":
+        from services.actor.service import serve as serve_actor
+
+        serve_actor(cfg.actor, run, bus, run_dir)
+    elif args.command == "learner":
+        from services.learner.service import serve as serve_learner
+
+        serve_learner(cfg.learner, cfg.actor.env_id, run, bus, run_dir)
+    elif args.command == "planner":
+        from services.planner.service import serve as serve_planner
+
+        serve_planner(cfg.planner, cfg.actor.env_id, run, bus, run_dir, 1.0 / cfg.actor.rate_hz)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "run":
+            from deploy.supervisor import run_from_args
+
+            return run_from_args(args)
+        return run_service(args)
+    except ConfigError as exc:
+        print(f"rtmba: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        # Bad option values found while building parts (env options, models).
+        print(f"rtmba: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130

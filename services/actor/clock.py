@@ -1,0 +1,71 @@
+"""Sleeping to absolute deadlines with little jitter and little CPU.
+
+``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` wakes at the deadline itself, so
+errors never accumulate; a short final spin absorbs the kernel's wake-up latency.
+Timer slack is cut to 1 us so the kernel does not batch our wake-up with others.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import time
+
+_CLOCK_MONOTONIC = 1
+_TIMER_ABSTIME = 1
+_PR_SET_TIMERSLACK = 29
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+try:
+    _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    _nanosleep = _libc.clock_nanosleep
+    _nanosleep.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
+except (OSError, AttributeError):  # not Linux: fall back to relative sleeps
+    _libc = None
+    _nanosleep = None
+
+
+def reduce_timer_slack() -> bool:
+    if _libc is None:
+        return False
+    return _libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0
+
+
+def sleep_until(deadline: float, spin_s: float = 0.0) -> None:
+    """Return at ``deadline`` (a ``time.monotonic()`` value), not before."""
+    wake = deadline - spin_s
+    if wake > time.monotonic():
+        if _nanosleep is not None:
+            ts = _Timespec(int(wake), int((wake - int(wake)) * 1e9))
+            # ctypes releases the GIL for the call, so other threads run meanwhile.
+            while _nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) == 4:
+                pass  # EINTR: a signal arrived; sleep on to the same deadline
+        else:
+            time.sleep(max(0.0, wake - time.monotonic()))
+    while time.monotonic() < deadline:
+        pass
+
+
+def apply_priority(nice: int, cpu: int | None) -> list[str]:
+    """Raise priority and pin to a CPU where the OS allows; returns what was done."""
+    done = []
+    if nice < 0:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+            done.append(f"nice {nice}")
+        except OSError as exc:
+            done.append(f"nice {nice} refused ({exc.strerror})")
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            done.append(f"pinned to CPU {cpu}")
+        except OSError as exc:
+            done.append(f"CPU {cpu} refused ({exc.strerror})")
+    if reduce_timer_slack():
+        done.append("timer slack 1 us")
+    return done

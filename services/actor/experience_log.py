@@ -1,0 +1,101 @@
+"""The actor's experience log: every experience it published, by seq.
+
+Recent experiences stay in memory (bounded); all of them are appended to a file under
+the run directory (length-prefixed msgpack records), so range queries reach back to the
+start of the run and a restarted actor continues its numbering.
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+from shared.codec import DecodeError, decode, encode
+
+_LEN = struct.Struct("<I")
+
+
+class ExperienceLog:
+    def __init__(self, path: Path | None, memory: int = 100_000) -> None:
+        self.path = path
+        self._memory: deque[dict[str, Any]] = deque(maxlen=memory)
+        self._offsets: list[int] = []  # file offset of seq i
+        self._lock = threading.Lock()
+        self._fh = None
+        self._count = 0
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._load()
+            self._fh = path.open("ab")
+
+    @property
+    def next_seq(self) -> int:
+        return self._count
+
+    def _load(self) -> None:
+        assert self.path is not None
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        pos = 0
+        while pos + _LEN.size <= len(data):
+            (size,) = _LEN.unpack_from(data, pos)
+            end = pos + _LEN.size + size
+            if end > len(data):
+                break  # a record cut short by a crash
+            try:
+                record = decode(data[pos + _LEN.size:end])
+            except DecodeError:
+                break
+            if record.get("seq") != len(self._offsets):
+                break
+            self._offsets.append(pos)
+            self._memory.append(record)
+            pos = end
+        self._count = len(self._offsets)
+        if pos != len(data):
+            with self.path.open("r+b") as fh:
+                fh.truncate(pos)
+
+    def append(self, record: dict[str, Any]) -> None:
+        """``record['seq']`` must be :attr:`next_seq`."""
+        with self._lock:
+            if self._fh is not None:
+                body = encode(record)
+                self._offsets.append(self._fh.tell())
+                self._fh.write(_LEN.pack(len(body)) + body)
+                self._fh.flush()
+            self._count += 1
+            self._memory.append(record)
+
+    def range(self, first: int, last: int, limit: int = 10_000) -> list[dict[str, Any]]:
+        """Experiences first..last inclusive (at most ``limit``)."""
+        with self._lock:
+            total = self.next_seq
+            last = min(last, total - 1, first + limit - 1)
+            if first > last or first < 0:
+                return []
+            oldest_in_memory = total - len(self._memory)
+            if first >= oldest_in_memory:
+                return [self._memory[i - oldest_in_memory] for i in range(first, last + 1)]
+            if self.path is None:
+                return []
+            if self._fh is not None:
+                self._fh.flush()
+            offsets = self._offsets[first:last + 1]
+        out = []
+        with self.path.open("rb") as fh:
+            fh.seek(offsets[0])
+            for _ in offsets:
+                (size,) = _LEN.unpack(fh.read(_LEN.size))
+                out.append(decode(fh.read(size)))
+        return out
+
+    def close(self) -> None:
+        with self._lock:
+            if self._fh is not None:
+                self._fh.close()
+                self._fh = None

@@ -1,0 +1,214 @@
+"""The actor's control loop: one action per tick, never waiting on another service.
+
+Two modes:
+- real time: ticks at ``rate_hz`` on absolute deadlines; each tick answers the newest
+  observation with the newest policy it holds (or a counted fallback action);
+- budgeted: acts as soon as the planner reports the budget of planning updates from
+  the current state and the newest model (or after ``budget_timeout_s``), so experiments
+  run as fast as the machine allows and do not depend on its speed.
+
+Observations arrive on another thread (:meth:`ActorLoop.on_observation`); each pair of
+consecutive observations of one episode becomes an experience, logged and published
+there, so none is missed even when two arrive between ticks.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from services.actor.clock import sleep_until
+from services.actor.experience_log import ExperienceLog
+from services.actor.policy_table import PolicyTable, Row
+from shared.config import ActorConfig
+from shared.messages import Action, Observation, Policy
+from shared.metrics import Metrics
+
+
+class ActorLoop:
+    def __init__(self, cfg: ActorConfig, run: str, num_actions: int, log: ExperienceLog,
+                 metrics: Metrics, publish_action: Callable[[Action], None],
+                 publish_experience: Callable[[dict[str, Any]], None],
+                 stop: threading.Event) -> None:
+        self.cfg = cfg
+        self.run = run
+        self.num_actions = num_actions
+        self.log = log
+        self.metrics = metrics
+        self.publish_action = publish_action
+        self.publish_experience = publish_experience
+        self.stop = stop
+        self.rng = np.random.default_rng(cfg.seed)
+        self.table = PolicyTable()
+        self._cond = threading.Condition()
+        self._newest: Observation | None = None
+        self._prev: Observation | None = None
+        self._arrivals = 0
+        self._answered_arrival = 0
+        self._last_answer: Action | None = None
+        self.last_experience_seq = log.next_seq - 1
+
+    # -- inputs (bus threads) ----------------------------------------------------------
+
+    def on_observation(self, obs: Observation) -> None:
+        with self._cond:
+            newest = self._newest
+            if newest is not None and obs.seq < newest.seq:
+                self.metrics.inc("rejected.out_of_order")
+                return
+            if newest is not None and obs.seq == newest.seq:
+                self.metrics.inc("duplicate_observations")  # a lockstep re-publication
+            else:
+                self._record_experience(obs)
+                self._prev = obs
+            self._newest = obs
+            self._arrivals += 1
+            self._cond.notify_all()
+
+    def _record_experience(self, obs: Observation) -> None:
+        prev = self._prev
+        if (prev is None or obs.last_action is None or obs.episode != prev.episode
+                or obs.step != prev.step + 1 or prev.terminated or prev.truncated):
+            return
+        seq = self.log.next_seq
+        record = {
+            "seq": seq, "episode": obs.episode, "step": prev.step, "s": prev.state,
+            "a": obs.last_action, "r": obs.reward, "s2": obs.state,
+            "terminal": obs.terminated, "truncated": obs.truncated,
+        }
+        self.log.append(record)
+        self.publish_experience(record)
+        self.last_experience_seq = seq
+        self.metrics.inc("experiences_sent")
+
+    def on_policy(self, msg: Policy) -> None:
+        # Merging swaps whole dicts or sets single keys (atomic under the GIL), so the
+        # tick reads the table without waiting for this; the lock only wakes a waiter.
+        self.table.merge(msg)
+        self.metrics.inc("policies_received")
+        with self._cond:
+            self._cond.notify_all()
+
+    # -- choosing ----------------------------------------------------------------------
+
+    def _greedy(self, q: np.ndarray) -> int:
+        best = np.flatnonzero(q >= q.max() - 1e-12)
+        return int(best[0] if len(best) == 1 else self.rng.choice(best))
+
+    def _fallback(self) -> int:
+        if self.cfg.fallback == "first":
+            return 0
+        return int(self.rng.integers(self.num_actions))
+
+    def _act(self, obs: Observation, row: Row | None, arrival: int) -> None:
+        if self._last_answer is not None and self._last_answer.seq == obs.seq:
+            action = self._last_answer  # the env asked again: answer the same way
+        else:
+            if row is None:
+                choice, fallback = self._fallback(), True
+                self.metrics.inc("fallback_actions")
+            else:
+                choice, fallback = self._greedy(row.q), False
+                if self.cfg.epsilon > 0 and self.rng.random() < self.cfg.epsilon:
+                    choice = int(self.rng.integers(self.num_actions))
+                    self.metrics.inc("exploratory_actions")
+                self.metrics.observe("policy_age_ms", (time.monotonic() - row.received) * 1e3)
+                self.metrics.set("last_model_version", row.model_version)
+            action = Action(
+                run=self.run, actor_id=self.cfg.id, seq=obs.seq, action=choice,
+                model_version=row.model_version if row else -1,
+                policy_version=row.policy_version if row else -1,
+                fallback=fallback, t=time.time(),
+            )
+            self.metrics.inc("actions")
+        self.publish_action(action)
+        self._last_answer = action
+        self._answered_arrival = arrival
+
+    def _pending(self) -> tuple[Observation, int] | None:
+        """The newest observation if it still needs an answer."""
+        obs = self._newest
+        if obs is None or self._arrivals == self._answered_arrival:
+            return None
+        if obs.terminated or obs.truncated:
+            return None  # the env resets by itself
+        return obs, self._arrivals
+
+    # -- real time ---------------------------------------------------------------------
+
+    def run_realtime(self) -> None:
+        period = 1.0 / self.cfg.rate_hz
+        spin = self.cfg.spin_us * 1e-6
+        start = time.monotonic()
+        tick = 0
+        while not self.stop.is_set():
+            tick += 1
+            deadline = start + tick * period
+            sleep_until(deadline, spin)
+            woke = time.monotonic()
+            late = woke - deadline
+            if late >= period:  # we slept through whole ticks: count and skip them
+                skipped = int(late // period)
+                self.metrics.inc("deadline_misses", skipped)
+                tick += skipped
+            with self._cond:
+                pending = self._pending()
+                if pending is not None:
+                    obs, arrival = pending
+                    self._act(obs, self.table.lookup(obs.state), arrival)
+                else:
+                    self.metrics.inc("idle_ticks")
+            done = time.monotonic()
+            if done > deadline + period:
+                self.metrics.inc("deadline_misses")
+            self.metrics.inc("ticks")
+            self.metrics.observe("lateness_ms", late * 1e3)
+            self.metrics.observe("tick_work_ms", (done - woke) * 1e3)
+
+    # -- budgeted ----------------------------------------------------------------------
+
+    def _ready(self, obs: Observation, row: Row | None) -> bool:
+        if row is None or row.experience_seq < self.last_experience_seq:
+            return False
+        return row.complete or (row.root_seq == obs.seq and row.rollouts >= (self.cfg.rollouts or 1))
+
+    def run_budgeted(self) -> None:
+        while not self.stop.is_set():
+            with self._cond:
+                pending = self._pending()
+                if pending is None:
+                    self._cond.wait(0.1)
+                    continue
+                obs, arrival = pending
+                started = time.monotonic()
+                give_up = started + self.cfg.budget_timeout_s
+                row = self.table.lookup(obs.state)
+                superseded = False
+                while not self._ready(obs, row) and not self.stop.is_set():
+                    remaining = give_up - time.monotonic()
+                    if remaining <= 0:
+                        self.metrics.inc("budget_timeouts")
+                        break
+                    self._cond.wait(min(remaining, 0.1))
+                    if self._newest is not None and self._newest.seq != obs.seq:
+                        superseded = True  # a free-running env moved on: answer the newest
+                        break
+                    row = self.table.lookup(obs.state)
+                    arrival = self._arrivals
+                if self.stop.is_set():
+                    return
+                if superseded:
+                    continue
+                self._act(obs, row, arrival)
+                self.metrics.inc("ticks")
+                self.metrics.observe("decision_ms", (time.monotonic() - started) * 1e3)
+
+    def run_forever(self) -> None:
+        if self.cfg.rollouts is None:
+            self.run_realtime()
+        else:
+            self.run_budgeted()

@@ -1,0 +1,84 @@
+"""Actor service: wires the control loop to the bus. No decisions are made here."""
+
+from __future__ import annotations
+
+import gc
+import time
+from typing import Any
+
+import zenoh
+
+from services.actor.clock import apply_priority
+from services.actor.experience_log import ExperienceLog
+from services.actor.loop import ActorLoop
+from shared.config import ActorConfig, BusConfig
+from shared.description import EnvSpec
+from shared.messages import Description, Experience, ExperienceBatch, Observation, Policy
+from shared.service import ServiceRuntime
+from shared.validation import observation_check, policy_check
+
+
+def fetch_description(rt: ServiceRuntime, env_id: str, timeout_s: float = 60.0) -> EnvSpec | None:
+    """Ask the env for its description until it answers (or we are stopped)."""
+    give_up = time.monotonic() + timeout_s
+    while not rt.stop.is_set() and time.monotonic() < give_up:
+        replies = rt.bus.get(rt.bus.keys.env_description(env_id), Description, timeout_s=1.0)
+        if replies:
+            return replies[0].spec
+        rt.stop.wait(0.2)
+    return None
+
+
+def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> None:
+    rt = ServiceRuntime("actor", cfg.id, run, bus, run_dir)
+    try:
+        rt.log.info("priority: %s", ", ".join(apply_priority(cfg.nice, cfg.cpu)) or "default")
+        spec = fetch_description(rt, cfg.env_id)
+        if spec is None:
+            if not rt.stop.is_set():
+                rt.log.error("env %s did not describe itself within 60 s", cfg.env_id)
+                raise SystemExit(3)
+            return
+        state_dir = rt.state_dir()
+        log = ExperienceLog(state_dir / "experiences.log" if state_dir else None,
+                            memory=cfg.log_memory)
+        keys = rt.bus.keys
+        action_pub = rt.bus.publisher(keys.env_action(cfg.env_id),
+                                      priority=zenoh.Priority.REAL_TIME)
+        exp_pub = rt.bus.publisher(keys.experience(cfg.id))
+
+        def publish_experience(record: dict[str, Any]) -> None:
+            exp_pub.put(Experience(run=run, actor_id=cfg.id, **record))
+
+        loop = ActorLoop(cfg, run, spec.num_actions, log, rt.metrics, action_pub.put,
+                         publish_experience, rt.stop.event)
+        rt.bus.subscribe(keys.env_observation(cfg.env_id), Observation, loop.on_observation,
+                         check=observation_check(spec))
+        rt.bus.subscribe(keys.any("policy"), Policy, loop.on_policy, check=policy_check(spec))
+
+        def answer_range(params: dict[str, str]) -> list[ExperienceBatch]:
+            first = int(params.get("from", "0"))
+            last = int(params.get("to", str(log.next_seq - 1)))
+            records = log.range(first, last)
+            return [ExperienceBatch(run=run, source=cfg.id, experiences=[
+                Experience(run=run, actor_id=cfg.id, **r) for r in records])]
+
+        rt.bus.queryable(keys.experience_log(cfg.id), answer_range)
+
+        def policy_age() -> None:
+            if loop.table.received_at:
+                rt.metrics.set("policy_age_s", round(time.monotonic() - loop.table.received_at, 3))
+            rt.metrics.set("experience_log_size", log.next_seq)
+
+        rt.extra_metrics.append(policy_age)
+        mode = f"budgeted, {cfg.rollouts} planning updates" if cfg.rollouts else f"{cfg.rate_hz} Hz"
+        rt.log.info("acting on %s (%s); experience log at seq %d", cfg.env_id, mode, log.next_seq)
+        # Collector pauses are the largest source of jitter: freeze what exists now and
+        # collect young objects rarely.
+        gc.collect()
+        gc.freeze()
+        gc.set_threshold(50_000, 50, 100)
+        loop.run_forever()
+        log.close()
+    finally:
+        rt.close()

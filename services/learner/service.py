@@ -1,0 +1,217 @@
+"""Learner service: absorbs experiences in batches, publishes versioned model snapshots.
+
+It never falls behind: each update absorbs everything that arrived since the last one.
+It never loses an experience: it keeps, per actor, the highest seq learned with no gap
+before it; anything after a gap waits while the missing range is fetched from that
+actor's experience log. Learned experiences are checkpointed to the run directory, and a
+restarted learner replays them, then asks the actors for what it missed meanwhile.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from services.actor.experience_log import ExperienceLog
+from services.actor.service import fetch_description
+from services.learner.agents import make_agent
+from shared.config import BusConfig, LearnerConfig
+from shared.messages import Experience, ExperienceBatch, ModelSnapshot
+from shared.service import ServiceRuntime
+from shared.transition import Transition
+from shared.validation import experience_check, experience_to_transition
+
+GAP_RETRY_S = 0.5
+
+
+class LearnerService:
+    def __init__(self, cfg: LearnerConfig, env_id: str, run: str, bus: BusConfig,
+                 run_dir: str | None) -> None:
+        self.cfg = cfg
+        self.env_id = env_id
+        self.rt = ServiceRuntime("learner", cfg.id, run, bus, run_dir)
+        self.run_name = run
+        self._queue: list[Experience] = []
+        self._qlock = threading.Lock()
+        self._wake = threading.Event()
+        self.contiguous: dict[str, int] = defaultdict(lambda: -1)
+        self.pending: dict[str, dict[int, Experience]] = defaultdict(dict)
+        self._gap_asked: dict[str, float] = {}
+        self.version = 0
+        self.latest: ModelSnapshot | None = None
+
+    # -- start -------------------------------------------------------------------------
+
+    def start(self) -> bool:
+        spec = fetch_description(self.rt, self.env_id)
+        if spec is None:
+            return False
+        self.spec = spec
+        self.agent = make_agent(spec, self.cfg)
+        state_dir = self.rt.state_dir()
+        self.version_path: Path | None = state_dir / "version.json" if state_dir else None
+        self.checkpoint = ExperienceLog(state_dir / "learned.log" if state_dir else None,
+                                        memory=1000)
+        restored = self._restore()
+        keys = self.rt.bus.keys
+        self.model_pub = self.rt.bus.publisher(keys.model(self.cfg.id), drop_when_congested=False)
+        self.rt.bus.subscribe(keys.any("experience"), Experience, self._on_experience,
+                              check=experience_check(spec))
+        self.rt.bus.queryable(keys.model(self.cfg.id),
+                              lambda _p: [self.latest] if self.latest else [])
+        if not restored:
+            self._learn_seeds()
+        self._publish(changed=True)
+        return True
+
+    def _restore(self) -> bool:
+        if self.checkpoint.next_seq == 0:
+            return False
+        records = self.checkpoint.range(0, self.checkpoint.next_seq - 1,
+                                        limit=self.checkpoint.next_seq)
+        batch = []
+        for r in records:
+            if r["actor_id"] != "seeds":
+                self.contiguous[r["actor_id"]] = max(self.contiguous[r["actor_id"]], r["aseq"])
+            batch.append(experience_to_transition(r))
+        self.agent.absorb(batch)
+        if self.version_path is not None and self.version_path.exists():
+            self.version = int(json.loads(self.version_path.read_text())["version"])
+        self.rt.metrics.counters["learned"] = float(len(batch))
+        self.rt.log.info("restored %d experiences from the checkpoint (model version %d)",
+                         len(batch), self.version)
+        return True
+
+    def _learn_seeds(self) -> None:
+        replies = self.rt.bus.get(self.rt.bus.keys.env_seeds(self.env_id), ExperienceBatch,
+                                  timeout_s=2.0)
+        seeds = [e for batch in replies for e in batch.experiences]
+        if seeds:
+            check = experience_check(self.spec)
+            good = [e for e in seeds if check(e) is None]
+            self._learn([(e, "seeds", i) for i, e in enumerate(good)])
+            self.rt.metrics.inc("seed_experiences", len(good))
+            self.rt.log.info("trained on %d seed experiences", len(good))
+
+    # -- input -------------------------------------------------------------------------
+
+    def _on_experience(self, exp: Experience) -> None:
+        with self._qlock:
+            self._queue.append(exp)
+        self._wake.set()
+
+    # -- one update --------------------------------------------------------------------
+
+    def _collect(self) -> list[tuple[Experience, str, int]]:
+        with self._qlock:
+            arrived, self._queue = self._queue, []
+        for exp in arrived:
+            if exp.seq <= self.contiguous[exp.actor_id] or exp.seq in self.pending[exp.actor_id]:
+                self.rt.metrics.inc("rejected.duplicate")
+                continue
+            self.pending[exp.actor_id][exp.seq] = exp
+        ready = []
+        for actor, waiting in self.pending.items():
+            nxt = self.contiguous[actor] + 1
+            while nxt in waiting:
+                ready.append((waiting.pop(nxt), actor, nxt))
+                nxt += 1
+            self.contiguous[actor] = nxt - 1
+            if waiting:
+                self._ask_for_gap(actor, nxt, min(waiting) - 1)
+        return ready
+
+    def _ask_for_gap(self, actor: str, first: int, last: int) -> None:
+        now = time.monotonic()
+        if now - self._gap_asked.get(actor, 0.0) < GAP_RETRY_S:
+            return
+        self._gap_asked[actor] = now
+        self.rt.metrics.inc("gap_queries")
+        selector = f"{self.rt.bus.keys.experience_log(actor)}?from={first};to={last}"
+        check = experience_check(self.spec)
+        for batch in self.rt.bus.get(selector, ExperienceBatch, timeout_s=2.0):
+            for exp in batch.experiences:
+                if exp.actor_id == actor and check(exp) is None:
+                    self.pending[actor].setdefault(exp.seq, exp)
+                    self.rt.metrics.inc("gap_recovered")
+        self._wake.set()
+
+    def _ask_for_missed(self) -> None:
+        """After a restart: everything each known actor logged past our checkpoint."""
+        for actor, seq in list(self.contiguous.items()):
+            self._gap_asked.pop(actor, None)
+            self._ask_for_gap(actor, seq + 1, 1 << 62)
+
+    def _learn(self, items: list[tuple[Experience, str, int]]) -> bool:
+        batch: list[Transition] = []
+        for exp, actor, aseq in items:
+            batch.append(experience_to_transition(exp))
+            self.checkpoint.append({
+                "seq": self.checkpoint.next_seq, "actor_id": actor, "aseq": aseq,
+                "s": exp.s, "a": exp.a, "r": exp.r, "s2": exp.s2, "terminal": exp.terminal,
+            })
+        started = time.perf_counter()
+        changed = self.agent.absorb(batch)
+        self.rt.metrics.observe("update_ms", (time.perf_counter() - started) * 1e3)
+        self.rt.metrics.inc("learned", len(batch))
+        self.rt.metrics.inc("updates")
+        return changed
+
+    def _publish(self, changed: bool) -> None:
+        seq = max(self.contiguous.values(), default=-1)
+        learned = int(self.rt.metrics.get("learned"))
+        if changed:
+            self.version += 1
+            self.latest = ModelSnapshot(
+                run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
+                version=self.version, experience_seq=seq, learned=learned,
+                model=self.agent.snapshot(), t=time.time(),
+            )
+            self.model_pub.put(self.latest)
+            self.rt.metrics.inc("model_versions")
+            if self.version_path is not None:
+                self.version_path.write_text(json.dumps({"version": self.version}))
+        else:
+            self.model_pub.put(ModelSnapshot(
+                run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
+                version=self.version, experience_seq=seq, learned=learned, t=time.time(),
+            ))
+            if self.latest is not None:
+                self.latest.experience_seq = seq
+                self.latest.learned = learned
+
+    def run(self) -> None:
+        self._ask_for_missed()
+        last_check = time.monotonic()
+        while not self.rt.stop.is_set():
+            self._wake.wait(0.2)
+            self._wake.clear()
+            ready = self._collect()
+            if ready:
+                started = time.perf_counter()
+                changed = self._learn([r for r in ready])
+                self._publish(changed)
+                self.rt.metrics.observe("publish_ms", (time.perf_counter() - started) * 1e3)
+            if time.monotonic() - last_check > 5.0:
+                last_check = time.monotonic()
+                self._ask_tail()
+
+    def _ask_tail(self) -> None:
+        """Experiences published but lost on the way, with nothing after them yet."""
+        for actor, seq in list(self.contiguous.items()):
+            if not self.pending[actor]:
+                self._ask_for_gap(actor, seq + 1, 1 << 62)
+
+
+def serve(cfg: LearnerConfig, env_id: str, run: str, bus: BusConfig,
+          run_dir: str | None) -> None:
+    service = LearnerService(cfg, env_id, run, bus, run_dir)
+    try:
+        if service.start():
+            service.rt.log.info("learning %s; model version %d", cfg.agent, service.version)
+            service.run()
+    finally:
+        service.rt.close()

@@ -1,0 +1,300 @@
+"""The TEXPLORE model: factored forests of C4.5 trees over (state, action[, history]).
+
+One forest per state feature (its change s2_i - s_i with ``relative``, else s2_i), one for
+the reward and, in episodic tasks, one for termination. All forests share one input table
+(a row per experience); each tree keeps the row indices it received.
+
+TODO(M5): continuous features are treated as discrete outputs (values merge within 1e-4 x
+range); M5 regression trees are a later piece of work.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+from services.learner.texplore.c45 import C45Tree
+from services.learner.texplore.forest import Forest
+from shared.description import EnvSpec
+from shared.snapshots.forest import NO_DATA_REWARD, ForestSnapshot, Prediction, encode_input
+from shared.transition import Transition
+
+MERGE_FRACTION = 1e-4  # outcomes closer than this fraction of the output's range merge
+
+
+class TexploreModel:
+    def __init__(
+        self,
+        spec: EnvSpec,
+        n_trees: int = 5,
+        skip_prob: float = 0.2,
+        bag_prob: float = 0.55,
+        relative: bool = True,
+        history: int = 0,
+        seed: int = 0,
+    ) -> None:
+        if history < 0:
+            raise ValueError(f"history must be >= 0, got {history}")
+        self.spec = spec
+        self.n_trees = n_trees
+        self.skip_prob = skip_prob
+        self.bag_prob = bag_prob
+        self.relative = bool(relative)
+        self.history = history
+        self.seed = seed
+        self.dim = spec.dim
+        self.num_actions = spec.num_actions
+        self.n_inputs = self.dim + self.num_actions * (1 + history)
+        self._reset()
+
+    def _reset(self) -> None:
+        spec = self.spec
+        ranges = [max(f.range, 1e-9) for f in spec.features]
+        tols = [MERGE_FRACTION * r for r in ranges] + [MERGE_FRACTION * max(spec.reward_range,
+                                                                             1e-9)]
+        if spec.episodic:
+            tols.append(MERGE_FRACTION)
+        self._tols = np.array(tols)
+        seeds = np.random.SeedSequence(self.seed).spawn(len(tols))
+        self.forests = [
+            Forest(self.n_trees, self.skip_prob, self.bag_prob, tol, np.random.default_rng(sq))
+            for tol, sq in zip(tols, seeds, strict=True)
+        ]
+        self._n = 0
+        self._x = np.zeros((256, self.n_inputs))
+        self._raw: dict[str, list[Any]] = {k: [] for k in ("s", "a", "r", "s2", "terminal", "h")}
+        self._recent: list[int] = []  # the last actions taken, most recent first
+        self._visits: list[dict[bytes, np.ndarray]] = [{} for _ in range(self.num_actions)]
+        self._flat_cache: dict[int, tuple[tuple[int, ...], tuple[np.ndarray, ...]]] = {}
+        self.version = 0
+
+    # -- learning -------------------------------------------------------------------------
+
+    @property
+    def num_experiences(self) -> int:
+        return self._n
+
+    def add_batch(self, transitions: list[Transition], histories: list[Any] | None = None) -> None:
+        """Absorb every transition that arrived since the last update, in order.
+
+        With ``history`` k > 0 the model tracks the last k actions itself (reset after a
+        terminal step) unless ``histories`` gives each transition's k previous actions.
+        """
+        for j, t in enumerate(transitions):
+            hist = None if histories is None else histories[j]
+            self.add(t, hist)
+
+    def add(self, t: Transition, hist: Any = None) -> None:
+        s = np.asarray(t.s, dtype=np.float64)
+        s2 = np.asarray(t.s2, dtype=np.float64)
+        a = int(t.a)
+        if s.shape != (self.dim,) or s2.shape != (self.dim,):
+            raise ValueError(f"transition states must have shape ({self.dim},)")
+        if not 0 <= a < self.num_actions:
+            raise ValueError(f"action {a} outside 0..{self.num_actions - 1}")
+        h = np.asarray(self._recent[: self.history] if hist is None else hist, dtype=np.int64)
+        h = np.r_[h, np.full(max(0, self.history - h.size), -1)][: self.history]
+        i = self._n
+        if i >= self._x.shape[0]:
+            self._x = np.concatenate([self._x, np.zeros_like(self._x)])
+        self._x[i] = encode_input(s, a, h, self.num_actions, self.history)
+        self._n += 1
+        x = self._x
+        outputs = list(s2 - s if self.relative else s2) + [float(t.r)]
+        if self.spec.episodic:
+            outputs.append(1.0 if t.terminal else 0.0)
+        for forest, value in zip(self.forests, outputs, strict=True):
+            forest.add(i, float(value), x)
+        for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
+                        (s, a, float(t.r), s2, bool(t.terminal), h), strict=True):
+            self._raw[k].append(v)
+        self._visits[a].setdefault((s + 0.0).tobytes(), s)
+        if self.history:
+            self._recent = [] if t.terminal else [a, *self._recent][: self.history]
+        self.version += 1
+
+    # -- prediction (in memory; the snapshot's jitted inference gives the same answer) -----
+
+    def predict(self, state: Any, action: int, history: Any = ()) -> Prediction:
+        s = np.asarray(state, dtype=np.float64)
+        x = encode_input(s, int(action), np.asarray(history, dtype=np.int64), self.num_actions,
+                         self.history)
+        values, probs, dis = [], [], []
+        for f in range(self.dim):
+            pred = self.forests[f].predict(x)
+            dis.append(_disagreement(self.forests[f], x))
+            if pred is None:
+                values.append(np.array([s[f]]))
+                probs.append(np.array([1.0]))
+            else:
+                values.append(pred[0] + (s[f] if self.relative else 0.0))
+                probs.append(pred[1])
+        pred = self.forests[self.dim].predict(x)
+        dis.append(_disagreement(self.forests[self.dim], x))
+        reward = NO_DATA_REWARD if pred is None else float(pred[0] @ pred[1])
+        term = 0.0
+        if self.spec.episodic:
+            pred = self.forests[self.dim + 1].predict(x)
+            dis.append(_disagreement(self.forests[self.dim + 1], x))
+            term = 0.0 if pred is None else float(np.clip(pred[0] @ pred[1], 0.0, 1.0))
+        total = float(sum(dis))
+        return Prediction(values, probs, reward, term, total, 1.0 - total / len(dis))
+
+    # -- snapshot -------------------------------------------------------------------------
+
+    def _flat_tree(self, key: int, tree: C45Tree, class_values: np.ndarray) -> tuple:
+        cached = self._flat_cache.get(key)
+        stamp = (tree.version, class_values.size)
+        if cached is not None and cached[0] == stamp:
+            return cached[1]
+        nodes = tree.nodes_preorder()
+        pos = {id(n): k for k, n in enumerate(nodes)}
+        m = len(nodes)
+        feat = np.zeros(m, np.int32)
+        kind = np.zeros(m, np.int8)
+        thr = np.zeros(m)
+        tru = np.full(m, -1, np.int32)
+        fal = np.full(m, -1, np.int32)
+        leaf = np.full(m, -1, np.int32)
+        starts, vals, probs = [0], [], []
+        for k, n in enumerate(nodes):
+            if n.is_leaf:
+                leaf[k] = len(starts) - 1
+                vals.append(class_values[n.classes])
+                probs.append(n.counts / n.counts.sum())
+                starts.append(starts[-1] + n.classes.size)
+            else:
+                feat[k], kind[k], thr[k] = n.split.feature, n.split.kind, n.split.threshold
+                tru[k], fal[k] = pos[id(n.true)], pos[id(n.false)]
+        flat = (feat, kind, thr, tru, fal, leaf, np.array(starts, np.int64),
+                np.concatenate(vals) if vals else np.empty(0),
+                np.concatenate(probs) if probs else np.empty(0))
+        self._flat_cache[key] = (stamp, flat)
+        return flat
+
+    def snapshot(self) -> ForestSnapshot:
+        """The model as flat arrays (unchanged trees reuse their cached arrays)."""
+        n_out = len(self.forests)
+        roots = np.full((n_out, self.n_trees), -1, np.int32)
+        parts: list[tuple] = []
+        n_nodes = n_leaves = n_vals = 0
+        for o, forest in enumerate(self.forests):
+            cv = np.asarray(forest.class_values, dtype=np.float64)
+            for t, tree in enumerate(forest.trees):
+                if tree.root is None:
+                    continue
+                feat, kind, thr, tru, fal, leaf, starts, vals, probs = self._flat_tree(
+                    o * self.n_trees + t, tree, cv)
+                roots[o, t] = n_nodes
+                internal = leaf < 0
+                parts.append((
+                    feat, kind, thr,
+                    np.where(internal, tru + n_nodes, -1), np.where(internal, fal + n_nodes, -1),
+                    np.where(internal, -1, leaf + n_leaves), starts[1:] + n_vals, vals, probs,
+                ))
+                n_nodes += feat.size
+                n_leaves += starts.size - 1
+                n_vals += vals.size
+
+        def cat(k: int, dtype: Any) -> np.ndarray:
+            return np.concatenate([p[k] for p in parts]).astype(dtype) if parts else \
+                np.empty(0, dtype)
+
+        visit_rows = [np.array(list(v.values())).reshape(-1, self.dim) for v in self._visits]
+        return ForestSnapshot(
+            dim=self.dim, num_actions=self.num_actions, history=self.history,
+            n_trees=self.n_trees, relative=int(self.relative), episodic=int(self.spec.episodic),
+            num_experiences=self._n, lows=self.spec.lows, highs=self.spec.highs,
+            output_tol=self._tols.copy(), tree_root=roots,
+            node_feature=cat(0, np.int32), node_kind=cat(1, np.int8),
+            node_threshold=cat(2, np.float64), node_true=cat(3, np.int32),
+            node_false=cat(4, np.int32), node_leaf=cat(5, np.int32),
+            leaf_start=np.r_[0, cat(6, np.int64)].astype(np.int64),
+            leaf_values=cat(7, np.float64), leaf_probs=cat(8, np.float64),
+            visit_states=np.concatenate(visit_rows) if self._n else np.empty((0, self.dim)),
+            visit_start=np.r_[0, np.cumsum([r.shape[0] for r in visit_rows])].astype(np.int64),
+        )
+
+    # -- checkpoints ----------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, np.ndarray | int | float]:
+        """Config, every experience, each tree's bag and the generators' states.
+
+        :meth:`load_state_dict` batch-refits each tree on its stored bag (the same data in
+        the same trees; the skipped tests are drawn afresh) and restores the generators.
+        """
+        n = self._n
+        member = np.zeros((n, len(self.forests), self.n_trees), dtype=np.bool_)
+        for o, forest in enumerate(self.forests):
+            for t, rows in enumerate(forest.membership):
+                member[rows, o, t] = True
+        rng_states = [f.rng.bit_generator.state for f in self.forests]
+        raw = self._raw
+        return {
+            "n_trees": self.n_trees, "skip_prob": float(self.skip_prob),
+            "bag_prob": float(self.bag_prob), "relative": int(self.relative),
+            "history": self.history, "seed": self.seed, "dim": self.dim,
+            "num_actions": self.num_actions,
+            "s": np.array(raw["s"]).reshape(n, self.dim),
+            "a": np.array(raw["a"], dtype=np.int64),
+            "r": np.array(raw["r"], dtype=np.float64),
+            "s2": np.array(raw["s2"]).reshape(n, self.dim),
+            "terminal": np.array(raw["terminal"], dtype=np.bool_),
+            "h": np.array(raw["h"], dtype=np.int64).reshape(n, self.history),
+            "recent": np.array(self._recent, dtype=np.int64),
+            "membership": member,
+            "rng_states": np.frombuffer(json.dumps(rng_states).encode(), dtype=np.uint8).copy(),
+        }
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        for k in ("n_trees", "relative", "history", "dim", "num_actions"):
+            if int(d[k]) != int(getattr(self, k)):
+                raise ValueError(f"checkpoint {k}={d[k]} does not match this model's "
+                                 f"{getattr(self, k)}")
+        self.skip_prob, self.bag_prob = float(d["skip_prob"]), float(d["bag_prob"])
+        self.seed = int(d["seed"])
+        self._reset()
+        s, a, r, s2 = (np.asarray(d[k]) for k in ("s", "a", "r", "s2"))
+        term, h, member = np.asarray(d["terminal"]), np.asarray(d["h"]), np.asarray(d["membership"])
+        n = s.shape[0]
+        if member.shape != (n, len(self.forests), self.n_trees):
+            raise ValueError(f"membership has shape {member.shape}")
+        self._x = np.zeros((max(256, n), self.n_inputs))
+        for i in range(n):
+            self._x[i] = encode_input(s[i], int(a[i]), h[i], self.num_actions, self.history)
+            for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
+                            (s[i], int(a[i]), float(r[i]), s2[i], bool(term[i]), h[i]),
+                            strict=True):
+                self._raw[k].append(v)
+            self._visits[int(a[i])].setdefault((s[i] + 0.0).tobytes(), s[i].copy())
+        self._n = n
+        outs = [s2[:, f] - s[:, f] if self.relative else s2[:, f] for f in range(self.dim)]
+        outs.append(r.astype(np.float64))
+        if self.spec.episodic:
+            outs.append(term.astype(np.float64))
+        x = self._x[: max(n, 1)]
+        for o, (forest, values) in enumerate(zip(self.forests, outs, strict=True)):
+            rows = [np.nonzero(member[:, o, t])[0].tolist() for t in range(self.n_trees)]
+            forest.refit(x, values, rows)
+        states = json.loads(np.asarray(d["rng_states"], dtype=np.uint8).tobytes().decode())
+        for forest, st in zip(self.forests, states, strict=True):
+            forest.rng.bit_generator.state = st
+        self._recent = [int(v) for v in np.asarray(d["recent"])]
+        self.version += 1
+
+
+def _disagreement(forest: Forest, x: np.ndarray) -> float:
+    """Mean total-variation distance between each tree's distribution and the average."""
+    dists = forest.tree_distributions(x)
+    avg = forest.predict(x)
+    if avg is None:
+        return 0.0
+    vals, p = avg
+    out = 0.0
+    for v, q in dists:
+        pt = np.zeros_like(p)
+        np.add.at(pt, np.searchsorted(vals, v), q)
+        out += 0.5 * float(np.abs(pt - p).sum())
+    return out / len(dists)

@@ -1,0 +1,129 @@
+"""Planner service: newest model + the actor's current state in, action values out."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from services.actor.service import fetch_description
+from services.planner.cores import make_core
+from shared.config import BusConfig, PlannerConfig
+from shared.messages import ModelSnapshot, Observation, Policy
+from shared.service import ServiceRuntime
+from shared.validation import observation_check
+
+
+class PlannerService:
+    def __init__(self, cfg: PlannerConfig, env_id: str, run: str, bus: BusConfig,
+                 run_dir: str | None, period_s: float) -> None:
+        self.cfg = cfg
+        self.env_id = env_id
+        self.run_name = run
+        self.period_s = period_s
+        self.rt = ServiceRuntime("planner", cfg.id, run, bus, run_dir)
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._model: ModelSnapshot | None = None  # newest with a model body, not yet loaded
+        self.model_version = -1
+        self.experience_seq = -1
+        self._progress = False
+        self._root: Observation | None = None
+        self._root_seen = -1
+        self.version = 0
+        self.latest: Policy | None = None
+
+    def start(self) -> bool:
+        spec = fetch_description(self.rt, self.env_id)
+        if spec is None:
+            return False
+        self.spec = spec
+        self.core = make_core(spec, self.cfg)
+        keys = self.rt.bus.keys
+        self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
+                                                drop_when_congested=False)
+        self.rt.bus.subscribe(keys.any("model"), ModelSnapshot, self._on_model)
+        self.rt.bus.subscribe(keys.env_observation(self.env_id), Observation, self._on_obs,
+                              check=observation_check(spec))
+        self.rt.bus.queryable(keys.policy(self.cfg.id),
+                              lambda _p: [self.latest] if self.latest else [])
+        started = time.monotonic()
+        for snap in self.rt.bus.get(f"{keys.root}/model/*", ModelSnapshot, timeout_s=2.0):
+            self._on_model(snap)  # a restarted planner starts from the newest model
+        self.rt.metrics.set("model_fetch_s", round(time.monotonic() - started, 4))
+        return True
+
+    def _on_model(self, snap: ModelSnapshot) -> None:
+        with self._lock:
+            if snap.version < self.model_version:
+                return
+            if snap.model is not None and snap.version > self.model_version:
+                self._model = snap
+                self.model_version = snap.version
+            if snap.experience_seq > self.experience_seq:
+                self.experience_seq = snap.experience_seq
+                self._progress = True
+        self._wake.set()
+
+    def _on_obs(self, obs: Observation) -> None:
+        with self._lock:
+            if self._root is None or obs.seq >= self._root.seq:
+                self._root = obs
+        self._wake.set()
+
+    def run(self) -> None:
+        first_policy_logged = False
+        while not self.rt.stop.is_set():
+            self._wake.wait(self.period_s)
+            self._wake.clear()
+            with self._lock:
+                snap, self._model = self._model, None
+                progress, self._progress = self._progress, False
+                root_obs = self._root
+                experience_seq = self.experience_seq
+            model_changed = False
+            if snap is not None:
+                try:
+                    self.core.load_model(snap.model or {})
+                    model_changed = True
+                    self.rt.metrics.inc("models_loaded")
+                except ValueError as exc:
+                    self.rt.bus.reject("invalid_model", str(exc), f"model v{snap.version}")
+            root, root_seq, root_changed = None, -1, False
+            if root_obs is not None and not (root_obs.terminated or root_obs.truncated):
+                root = np.asarray(root_obs.state, dtype=np.float64)
+                root_seq = root_obs.seq
+                root_changed = root_seq != self._root_seen
+                self._root_seen = root_seq
+            started = time.perf_counter()
+            rows = self.core.step(root, root_changed, model_changed or progress, self.period_s)
+            self.rt.metrics.observe("step_ms", (time.perf_counter() - started) * 1e3)
+            self.rt.metrics.set("updates", self.core.updates)
+            if rows is None:
+                continue
+            self.version += 1
+            msg = Policy(
+                run=self.run_name, planner_id=self.cfg.id, version=self.version,
+                model_version=self.model_version, experience_seq=experience_seq,
+                root_seq=root_seq, rollouts=rows.rollouts, complete=rows.complete,
+                full=rows.full, states=rows.states, q=rows.q, t=time.time(),
+            )
+            self.policy_pub.put(msg)
+            if rows.full:
+                self.latest = msg
+            self.rt.metrics.inc("policies_published")
+            if not first_policy_logged:
+                first_policy_logged = True
+                self.rt.log.info("first policy published (model version %d)",
+                                 self.model_version)
+
+
+def serve(cfg: PlannerConfig, env_id: str, run: str, bus: BusConfig, run_dir: str | None,
+          period_s: float) -> None:
+    service = PlannerService(cfg, env_id, run, bus, run_dir, period_s)
+    try:
+        if service.start():
+            service.run()
+    finally:
+        service.rt.close()

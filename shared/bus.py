@@ -1,0 +1,187 @@
+"""Typed, validated pub/sub on top of a zenoh session.
+
+Every incoming payload passes: msgpack decode -> envelope checks (schema version, kind,
+run) -> pydantic model -> an optional context check (state length, action range). A
+failure at any stage is counted as ``rejected.<reason>`` in the service's metrics,
+logged at a limited rate and dropped; a handler's own exception is counted too. No
+callback ever raises into zenoh.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import Any, TypeVar
+from urllib.parse import parse_qsl
+
+import zenoh
+from pydantic import ValidationError
+
+from shared.codec import DecodeError, decode, encode
+from shared.keys import Keys
+from shared.messages import SCHEMA_VERSION, Message
+from shared.metrics import Metrics
+from shared.ratelog import RateLimitedLog
+
+M = TypeVar("M", bound=Message)
+ContextCheck = Callable[[Any], str | None]
+
+log = logging.getLogger("rtmba.bus")
+
+
+class Rejected(Exception):
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+def parse_message(
+    payload: bytes, msg_type: type[M], run: str, check: ContextCheck | None = None
+) -> M:
+    """Bytes -> validated message, or :class:`Rejected` with a reason to count."""
+    try:
+        data = decode(payload)
+    except DecodeError as exc:
+        raise Rejected(exc.reason, exc.detail) from None
+    if not isinstance(data, dict):
+        raise Rejected("wrong_kind", f"payload is a {type(data).__name__}, not a map")
+    if data.get("v") != SCHEMA_VERSION:
+        raise Rejected("wrong_schema_version", f"v={data.get('v')!r}, expected {SCHEMA_VERSION}")
+    if data.get("kind") != msg_type.KIND:
+        raise Rejected("wrong_kind", f"kind={data.get('kind')!r}, expected {msg_type.KIND!r}")
+    if data.get("run") != run:
+        raise Rejected("wrong_run", f"run={data.get('run')!r}, this is run {run!r}")
+    try:
+        msg = msg_type.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise Rejected("invalid", f"{where}: {first['msg']}") from None
+    if check is not None:
+        problem = check(msg)
+        if problem is not None:
+            reason, _, detail = problem.partition(":")
+            raise Rejected(reason.strip(), detail.strip() or problem)
+    return msg
+
+
+class Bus:
+    """One service's view of the bus: its run's keys, its metrics, its session."""
+
+    def __init__(self, session: zenoh.Session, run: str, metrics: Metrics, name: str) -> None:
+        self.session = session
+        self.keys = Keys(run)
+        self.run = run
+        self.metrics = metrics
+        self.name = name
+        self._ratelog = RateLimitedLog(logging.getLogger(f"rtmba.{name}"))
+        self._handles: list[Any] = []
+        self._lock = threading.Lock()
+
+    # -- outgoing ---------------------------------------------------------------------
+
+    def publisher(self, key: str, *, drop_when_congested: bool = True,
+                  priority: zenoh.Priority | None = None) -> Publisher:
+        congestion = (
+            zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
+        )
+        kwargs: dict[str, Any] = {"congestion_control": congestion}
+        if priority is not None:
+            kwargs["priority"] = priority
+        pub = self.session.declare_publisher(key, **kwargs)
+        self._handles.append(pub)
+        return Publisher(pub, self.metrics)
+
+    # -- incoming ---------------------------------------------------------------------
+
+    def reject(self, reason: str, detail: str, key: str) -> None:
+        self.metrics.inc(f"rejected.{reason}")
+        self.metrics.inc("rejected.total")
+        self._ratelog.warning(f"rejected {reason}", f"{detail} (on {key})")
+
+    def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None],
+                  check: ContextCheck | None = None) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            skey = str(sample.key_expr)
+            try:
+                msg = parse_message(sample.payload.to_bytes(), msg_type, self.run, check)
+            except Rejected as exc:
+                self.reject(exc.reason, exc.detail, skey)
+                return
+            except Exception as exc:  # noqa: BLE001 - never raise into zenoh
+                self.reject("malformed", repr(exc), skey)
+                return
+            try:
+                handler(msg)
+            except Exception as exc:  # noqa: BLE001
+                self.metrics.inc("handler_errors")
+                self._ratelog.warning("handler error", f"{type(exc).__name__}: {exc} ({skey})")
+                log.debug("handler error", exc_info=True)
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._handles.append(sub)
+
+    def queryable(self, key: str, handler: Callable[[dict[str, str]], list[Message]]) -> None:
+        """``handler(parameters)`` returns the messages to reply with."""
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                params = dict(parse_qsl(str(query.parameters).replace(";", "&")))
+                for msg in handler(params):
+                    query.reply(query.key_expr, encode(msg.model_dump()))
+            except Exception as exc:  # noqa: BLE001
+                self.metrics.inc("query_errors")
+                self._ratelog.warning("query error", f"{type(exc).__name__}: {exc}")
+
+        q = self.session.declare_queryable(key, on_query)
+        self._handles.append(q)
+
+    def get(self, selector: str, msg_type: type[M], timeout_s: float = 2.0,
+            check: ContextCheck | None = None) -> list[M]:
+        """Query and validate the replies; bad replies are counted and dropped."""
+        out: list[M] = []
+        try:
+            replies = self.session.get(selector, timeout=timeout_s)
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    out.append(
+                        parse_message(reply.ok.payload.to_bytes(), msg_type, self.run, check)
+                    )
+                except Rejected as exc:
+                    self.reject(exc.reason, exc.detail, selector)
+        except zenoh.ZError as exc:
+            self._ratelog.warning("query failed", f"{selector}: {exc}")
+        return out
+
+    def liveliness(self, service: str, service_id: str) -> None:
+        token = self.session.liveliness().declare_token(self.keys.health(service, service_id))
+        self._handles.append(token)
+
+    def close(self) -> None:
+        for h in reversed(self._handles):
+            try:
+                h.undeclare()
+            except Exception:  # noqa: BLE001 - closing is best effort
+                pass
+        self._handles.clear()
+        try:
+            self.session.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+class Publisher:
+    def __init__(self, pub: zenoh.Publisher, metrics: Metrics) -> None:
+        self._pub = pub
+        self._metrics = metrics
+
+    def put(self, msg: Message) -> None:
+        try:
+            self._pub.put(encode(msg.model_dump()))
+        except zenoh.ZError:
+            # The bus is down (router restarting); the caller's own logic recovers.
+            self._metrics.inc("publish_errors")

@@ -1,0 +1,211 @@
+"""Configuration: one TOML file with a section per service, every key checked.
+
+Unknown keys, wrong types and out-of-range values fail at start with a message that
+names the key (``actor.rate_hz``) and says what is wrong.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from shared.keys import check_name
+
+
+class ConfigError(ValueError):
+    """A configuration a person must fix; the message says which key and why."""
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+def _check_endpoint(value: str) -> str:
+    proto, _, rest = value.partition("/")
+    if proto not in {"tcp", "udp", "tls", "quic", "unixsock-stream", "ws"} or not rest:
+        raise ValueError(
+            f"endpoint {value!r} must look like tcp/127.0.0.1:7447 (protocol/address:port)"
+        )
+    if proto in {"tcp", "udp", "tls", "quic", "ws"}:
+        host, sep, port = rest.split("#")[0].rpartition(":")
+        if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            raise ValueError(f"endpoint {value!r} needs a host and a port 0-65535")
+    return value
+
+
+class BusConfig(Section):
+    """How a service joins the zenoh bus."""
+
+    mode: Literal["client", "peer"] = "client"
+    connect: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    listen: list[str] = Field(default_factory=list)
+    connect_timeout_s: float = Field(default=10.0, gt=0, le=600)
+    # Optional TLS / user-password settings are passed through to zenoh as given.
+    tls_root_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    user: str | None = None
+    password: str | None = None
+
+    @field_validator("connect", "listen")
+    @classmethod
+    def _endpoints(cls, values: list[str]) -> list[str]:
+        return [_check_endpoint(v) for v in values]
+
+
+class RouterConfig(Section):
+    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+
+    @field_validator("listen")
+    @classmethod
+    def _endpoints(cls, values: list[str]) -> list[str]:
+        if not values:
+            raise ValueError("a router needs at least one listen endpoint")
+        return [_check_endpoint(v) for v in values]
+
+
+class EnvConfig(Section):
+    id: str = "env0"
+    name: str = "taxi"
+    options: dict[str, str] = Field(default_factory=dict)
+    mode: Literal["lockstep", "free"] = "lockstep"
+    rate_hz: float = Field(default=10.0, gt=0, le=10_000, description="free-running step rate")
+    max_steps: int = Field(default=1000, ge=1, le=10_000_000)
+    episodes: int | None = Field(default=None, ge=1, description="stop after this many")
+    seed: int = 0
+    lockstep_timeout_s: float = Field(
+        default=1.0, gt=0, le=3600, description="re-publish the observation if no action"
+    )
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, v: str) -> str:
+        return check_name("env id", v)
+
+
+class ActorConfig(Section):
+    id: str = "actor0"
+    env_id: str = "env0"
+    rate_hz: float = Field(default=10.0, gt=0, le=2000)
+    rollouts: int | None = Field(
+        default=None, ge=1, description="budgeted mode: act after this many planning updates"
+    )
+    budget_timeout_s: float = Field(default=5.0, gt=0, le=3600)
+    fallback: Literal["random", "first"] = "random"
+    epsilon: float = Field(default=0.0, ge=0.0, le=1.0)
+    log_memory: int = Field(default=100_000, ge=100, description="experiences kept in memory")
+    seed: int = 0
+    spin_us: float = Field(default=200.0, ge=0, le=10_000, description="final busy-wait")
+    cpu: int | None = Field(default=None, ge=0, description="pin the actor to this CPU")
+    nice: int = Field(default=-5, ge=-20, le=19, description="priority, where allowed")
+
+    @field_validator("id", "env_id")
+    @classmethod
+    def _id(cls, v: str) -> str:
+        return check_name("id", v)
+
+
+class LearnerConfig(Section):
+    id: str = "learner0"
+    agent: Literal["rmax", "texplore"] = "rmax"
+    known_count: int = Field(default=5, ge=1, le=10_000)
+    checkpoint_every_s: float = Field(default=2.0, gt=0, le=3600)
+    seed: int = 0
+    options: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, v: str) -> str:
+        return check_name("learner id", v)
+
+
+class PlannerConfig(Section):
+    id: str = "planner0"
+    algorithm: Literal["value_iteration", "uct"] = "value_iteration"
+    gamma: float = Field(default=0.99, gt=0.0, lt=1.0)
+    tolerance: float = Field(default=1e-4, gt=0.0, le=1.0)
+    seed: int = 0
+    options: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, v: str) -> str:
+        return check_name("planner id", v)
+
+
+class RunConfig(Section):
+    name: str = "default"
+    dir: str | None = None
+    agent: Literal["rmax", "texplore"] = "rmax"
+    episodes: int = Field(default=100, ge=1)
+    seed: int = 0
+    timeout_s: float | None = Field(default=None, gt=0, description="stop the run after this")
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        return check_name("run name", v)
+
+
+class Config(Section):
+    run: RunConfig = Field(default_factory=RunConfig)
+    bus: BusConfig = Field(default_factory=BusConfig)
+    router: RouterConfig = Field(default_factory=RouterConfig)
+    env: EnvConfig = Field(default_factory=EnvConfig)
+    actor: ActorConfig = Field(default_factory=ActorConfig)
+    learner: LearnerConfig = Field(default_factory=LearnerConfig)
+    planner: PlannerConfig = Field(default_factory=PlannerConfig)
+
+
+def explain(error: ValidationError, source: str = "config") -> str:
+    """One line per problem, naming the dotted key."""
+    lines = []
+    for item in error.errors():
+        key = ".".join(str(p) for p in item["loc"]) or "(top level)"
+        msg = item["msg"]
+        if item["type"] == "extra_forbidden":
+            msg = "unknown key (check the spelling; see docs/configuration.md)"
+        elif "input" in item and item["type"] not in {"missing"}:
+            shown = repr(item["input"])
+            msg = f"{msg} (got {shown[:80]})"
+        lines.append(f"{source}: {key}: {msg}")
+    return "\n".join(lines)
+
+
+def build(data: dict[str, Any], source: str = "config") -> Config:
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(explain(exc, source)) from None
+
+
+def load(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Config:
+    """Read a TOML file (or start from defaults) and apply dotted-key overrides."""
+    data: dict[str, Any] = {}
+    source = "defaults"
+    if path is not None:
+        source = str(path)
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    for dotted, value in (overrides or {}).items():
+        if value is None:
+            continue
+        node = data
+        *parents, leaf = dotted.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return build(data, source)
+
+
+def dump(config: Config) -> str:
+    """The fully resolved configuration as TOML (None values omitted)."""
+    return tomli_w.dumps(config.model_dump(exclude_none=True))

@@ -1,0 +1,430 @@
+"""A TEXPLORE forest model as flat numpy arrays, and the inference everyone shares.
+
+Outputs, in order: one per state feature (its change s2_i - s_i when ``relative``, else its
+value s2_i), the reward, and the termination flag when ``episodic``. Output ``o`` has
+``n_trees`` trees; ``tree_root[o, t]`` is the root node of tree t (-1: the tree is empty).
+
+Nodes (preorder per tree, so a child's index is always larger than its parent's):
+``node_leaf[i] >= 0`` makes node i a leaf whose distribution is
+``leaf_values/leaf_probs[leaf_start[l]:leaf_start[l + 1]]``; otherwise node i tests input
+``node_feature[i]`` with ``node_kind[i]`` (0: ``x > threshold``, 1: ``x == threshold``) and
+goes to ``node_true[i]`` if the test passes, else ``node_false[i]``.
+
+Inputs of a query: the state, the action one-hot, and for ``history`` k > 0 the last k
+actions one-hot (most recent first).
+
+Novelty (TEXPLORE-VANIR) needs the real experience: ``visit_states`` are the distinct states
+where each action was taken, grouped by action: rows ``visit_start[a]:visit_start[a + 1]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numba as nb
+import numpy as np
+
+NO_DATA_REWARD = -0.001  # a model with no reward data predicts this (and self-transitions)
+PROB_TOL = 1e-6
+
+_ARRAYS: dict[str, tuple[Any, int]] = {
+    # name: (dtype, ndim)
+    "lows": (np.float64, 1),
+    "highs": (np.float64, 1),
+    "output_tol": (np.float64, 1),
+    "tree_root": (np.int32, 2),
+    "node_feature": (np.int32, 1),
+    "node_kind": (np.int8, 1),
+    "node_threshold": (np.float64, 1),
+    "node_true": (np.int32, 1),
+    "node_false": (np.int32, 1),
+    "node_leaf": (np.int32, 1),
+    "leaf_start": (np.int64, 1),
+    "leaf_values": (np.float64, 1),
+    "leaf_probs": (np.float64, 1),
+    "visit_states": (np.float64, 2),
+    "visit_start": (np.int64, 1),
+}
+_INTS = ("dim", "num_actions", "history", "n_trees", "relative", "episodic", "num_experiences")
+
+
+class Prediction(NamedTuple):
+    """The averaged model's answer for one (state, action[, history])."""
+
+    values: list[np.ndarray]  # per feature: possible next values (sorted)
+    probs: list[np.ndarray]  # per feature: their probabilities
+    reward: float  # expected reward
+    term_prob: float  # probability the step ends the task
+    disagreement: float  # trees' disagreement summed over all outputs (0 when they agree)
+    confidence: float  # 1 - disagreement averaged over features, reward, termination
+
+
+@dataclass(frozen=True)
+class ForestSnapshot:
+    dim: int
+    num_actions: int
+    history: int
+    n_trees: int
+    relative: int
+    episodic: int
+    num_experiences: int
+    lows: np.ndarray
+    highs: np.ndarray
+    output_tol: np.ndarray
+    tree_root: np.ndarray
+    node_feature: np.ndarray
+    node_kind: np.ndarray
+    node_threshold: np.ndarray
+    node_true: np.ndarray
+    node_false: np.ndarray
+    node_leaf: np.ndarray
+    leaf_start: np.ndarray
+    leaf_values: np.ndarray
+    leaf_probs: np.ndarray
+    visit_states: np.ndarray
+    visit_start: np.ndarray
+
+    # -- sizes ----------------------------------------------------------------------------
+
+    @property
+    def n_outputs(self) -> int:
+        return self.dim + 1 + int(self.episodic)
+
+    @property
+    def n_inputs(self) -> int:
+        return self.dim + self.num_actions * (1 + self.history)
+
+    @property
+    def max_leaf_size(self) -> int:
+        return int(np.diff(self.leaf_start).max()) if self.leaf_start.size > 1 else 1
+
+    def arrays(self) -> tuple:
+        """The arrays the jitted inference takes, in its argument order."""
+        return (
+            self.tree_root,
+            self.node_feature,
+            self.node_kind,
+            self.node_threshold,
+            self.node_true,
+            self.node_false,
+            self.node_leaf,
+            self.leaf_start,
+            self.leaf_values,
+            self.leaf_probs,
+            self.output_tol,
+        )
+
+    # -- serialisation --------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, np.ndarray | int | float]:
+        d: dict[str, np.ndarray | int | float] = {k: getattr(self, k) for k in _ARRAYS}
+        for k in _INTS:
+            d[k] = int(getattr(self, k))
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ForestSnapshot:
+        """Build from :meth:`to_dict` output, checking everything; ValueError on bad data."""
+        if not isinstance(d, dict):
+            raise ValueError(f"forest snapshot must be a dict, got {type(d).__name__}")
+        missing = [k for k in (*_ARRAYS, *_INTS) if k not in d]
+        if missing:
+            raise ValueError(f"forest snapshot lacks {missing}")
+        ints: dict[str, int] = {}
+        for k in _INTS:
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, int | np.integer):
+                raise ValueError(f"{k} must be an integer, got {type(v).__name__}")
+            ints[k] = int(v)
+        arrs = {k: _array(k, d[k], dt, nd) for k, (dt, nd) in _ARRAYS.items()}
+        snap = cls(**ints, **arrs)
+        problem = snap._problem()
+        if problem is not None:
+            raise ValueError(f"invalid forest snapshot: {problem}")
+        return snap
+
+    def _problem(self) -> str | None:  # noqa: C901 - one check per line reads best
+        if self.dim < 1 or self.num_actions < 1 or self.n_trees < 1:
+            return "dim, num_actions and n_trees must be >= 1"
+        if self.history < 0 or self.num_experiences < 0:
+            return "history and num_experiences must be >= 0"
+        if self.relative not in (0, 1) or self.episodic not in (0, 1):
+            return "relative and episodic must be 0 or 1"
+        if self.lows.shape != (self.dim,) or self.highs.shape != (self.dim,):
+            return f"lows/highs must have shape ({self.dim},)"
+        if not (np.all(np.isfinite(self.lows)) and np.all(np.isfinite(self.highs))):
+            return "lows/highs must be finite"
+        if np.any(self.lows > self.highs):
+            return "some feature has low > high"
+        if self.output_tol.shape != (self.n_outputs,) or np.any(~(self.output_tol >= 0)):
+            return f"output_tol must be ({self.n_outputs},) non-negative"
+        if self.tree_root.shape != (self.n_outputs, self.n_trees):
+            return f"tree_root has shape {self.tree_root.shape}, expected " \
+                   f"({self.n_outputs}, {self.n_trees})"
+        n = self.node_feature.size
+        for k in ("node_kind", "node_threshold", "node_true", "node_false", "node_leaf"):
+            if getattr(self, k).shape != (n,):
+                return f"{k} must have shape ({n},) like node_feature"
+        if np.any((self.tree_root < -1) | (self.tree_root >= n)):
+            return "tree_root out of range"
+        n_leaves = self.leaf_start.size - 1
+        if n_leaves < 0 or self.leaf_start[0] != 0:
+            return "leaf_start must start at 0"
+        if np.any(np.diff(self.leaf_start) < 1):
+            return "every leaf needs at least one outcome (leaf_start strictly increasing)"
+        if self.leaf_start[-1] != self.leaf_values.size or self.leaf_values.shape != \
+                self.leaf_probs.shape:
+            return "leaf_start must end at len(leaf_values) == len(leaf_probs)"
+        if not np.all(np.isfinite(self.leaf_values)):
+            return "leaf_values must be finite"
+        if np.any(~(self.leaf_probs >= 0)) or np.any(self.leaf_probs > 1 + PROB_TOL):
+            return "leaf_probs must be in [0, 1]"
+        if n_leaves and np.any(
+            np.abs(np.add.reduceat(self.leaf_probs, self.leaf_start[:-1]) - 1) > PROB_TOL
+        ):
+            return "each leaf's probabilities must sum to 1"
+        leaf = self.node_leaf >= 0
+        if np.any(self.node_leaf >= n_leaves):
+            return "node_leaf out of range"
+        internal = ~leaf
+        idx = np.arange(n)
+        if np.any(internal & ((self.node_true <= idx) | (self.node_false <= idx))):
+            return "an internal node's children must come after it (preorder)"
+        if np.any(internal & ((self.node_true >= n) | (self.node_false >= n))):
+            return "child index out of range"
+        if np.any(internal & ((self.node_feature < 0) | (self.node_feature >= self.n_inputs))):
+            return f"node_feature out of range 0..{self.n_inputs - 1}"
+        if np.any(internal & (self.node_kind != 0) & (self.node_kind != 1)):
+            return "node_kind must be 0 (>) or 1 (==)"
+        if not np.all(np.isfinite(self.node_threshold[internal])):
+            return "node_threshold must be finite"
+        if self.visit_states.ndim != 2 or self.visit_states.shape[1] != self.dim:
+            return f"visit_states must have shape (k, {self.dim})"
+        vs = self.visit_start
+        if vs.shape != (self.num_actions + 1,) or vs[0] != 0 or np.any(np.diff(vs) < 0) or \
+                vs[-1] != self.visit_states.shape[0]:
+            return "visit_start must be non-decreasing offsets 0..len(visit_states), one per action"
+        if not np.all(np.isfinite(self.visit_states)):
+            return "visit_states must be finite"
+        return None
+
+    # -- inference (Python entry points over the jitted core) ------------------------------
+
+    def encode(self, state: Any, action: int, history: Any = ()) -> np.ndarray:
+        return encode_input(
+            np.asarray(state, dtype=np.float64), int(action),
+            np.asarray(history, dtype=np.int64), self.num_actions, self.history,
+        )
+
+    def predict(self, state: Any, action: int, history: Any = ()) -> Prediction:
+        s = np.asarray(state, dtype=np.float64)
+        x = self.encode(s, action, history)
+        arrs = self.arrays()
+        cap = self.n_trees * self.max_leaf_size
+        buf_v = np.empty(cap)
+        buf_p = np.empty(cap)
+        values, probs = [], []
+        dis_sum = 0.0
+        for f in range(self.dim):
+            k, dis = output_distribution(arrs, f, x, buf_v, buf_p)
+            dis_sum += dis
+            if k == 0:  # no data: the feature stays put
+                values.append(np.array([s[f]]))
+                probs.append(np.array([1.0]))
+                continue
+            v = buf_v[:k] + (s[f] if self.relative else 0.0)
+            values.append(v.copy())
+            probs.append(buf_p[:k].copy())
+        k, dis = output_distribution(arrs, self.dim, x, buf_v, buf_p)
+        dis_sum += dis
+        reward = float(buf_v[:k] @ buf_p[:k]) if k else NO_DATA_REWARD
+        term, dis_t = 0.0, 0.0
+        if self.episodic:
+            k, dis_t = output_distribution(arrs, self.dim + 1, x, buf_v, buf_p)
+            term = float(min(max(buf_v[:k] @ buf_p[:k], 0.0), 1.0)) if k else 0.0
+        dis_sum += dis_t
+        return Prediction(values, probs, reward, term, dis_sum, 1.0 - dis_sum / self.n_outputs)
+
+    def novelty(self, state: Any, action: int) -> float:
+        """L1 distance (each feature over its range) to the nearest real state where
+        ``action`` was taken; the largest possible distance if it never was."""
+        return float(novelty_core(np.asarray(state, dtype=np.float64), int(action),
+                                  self.visit_states, self.visit_start, self.lows, self.highs))
+
+    def sample(self, state: Any, action: int, history: Any = ()) -> tuple[np.ndarray, float, bool]:
+        """One sampled (next state, expected reward, terminal) from the averaged model
+        (numba's generator; seed it with :func:`seed_sampler`)."""
+        s = np.asarray(state, dtype=np.float64)
+        x = self.encode(s, action, history)
+        out = np.empty(self.dim)
+        cap = self.n_trees * self.max_leaf_size
+        r, term = sample_core(self.arrays(), s, x, self.dim, self.relative, self.episodic,
+                              out, np.empty(cap), np.empty(cap))
+        return out, float(r), bool(term)
+
+
+def _array(name: str, value: Any, dtype: Any, ndim: int) -> np.ndarray:
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # noqa: BLE001 - any conversion failure is bad data
+        raise ValueError(f"{name} is not an array: {exc}") from exc
+    if arr.ndim != ndim:
+        raise ValueError(f"{name} must be {ndim}-D, got shape {arr.shape}")
+    if arr.size and not np.can_cast(arr.dtype, dtype, casting="same_kind"):
+        raise ValueError(f"{name} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
+    if np.issubdtype(np.dtype(dtype), np.integer) and arr.size and \
+            np.issubdtype(arr.dtype, np.integer):
+        info = np.iinfo(dtype)
+        if arr.min() < info.min or arr.max() > info.max:
+            raise ValueError(f"{name} values do not fit {np.dtype(dtype)}")
+    return np.ascontiguousarray(arr, dtype=dtype)
+
+
+# -- jitted core ------------------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def encode_input(state, action, history, num_actions, n_hist):
+    """State, action one-hot, then ``n_hist`` past actions one-hot (missing ones all-zero)."""
+    dim = state.size
+    x = np.zeros(dim + num_actions * (1 + n_hist))
+    x[:dim] = state
+    x[dim + action] = 1.0
+    for k in range(min(n_hist, history.size)):
+        h = history[k]
+        if 0 <= h < num_actions:
+            x[dim + num_actions * (1 + k) + h] = 1.0
+    return x
+
+
+@nb.njit(cache=True)
+def walk(node, x, node_feature, node_kind, node_threshold, node_true, node_false, node_leaf):
+    """Leaf index reached from ``node`` by input ``x``."""
+    while node_leaf[node] < 0:
+        v = x[node_feature[node]]
+        t = node_threshold[node]
+        ok = v > t if node_kind[node] == 0 else v == t
+        node = node_true[node] if ok else node_false[node]
+    return node_leaf[node]
+
+
+@nb.njit(cache=True)
+def output_distribution(arrs, out, x, buf_v, buf_p):
+    """Averaged distribution of output ``out`` into ``buf_v/buf_p`` (sorted values);
+    returns (number of outcomes, disagreement). 0 outcomes: every tree is empty.
+
+    Disagreement: the mean over trees of the total-variation distance between a tree's
+    distribution and the average (0 when all trees agree, at most 1).
+    """
+    (tree_root, node_feature, node_kind, node_threshold, node_true, node_false, node_leaf,
+     leaf_start, leaf_values, leaf_probs, output_tol) = arrs
+    n_trees = tree_root.shape[1]
+    leaves = np.empty(n_trees, dtype=np.int64)
+    m = 0
+    for t in range(n_trees):
+        r = tree_root[out, t]
+        if r >= 0:
+            leaves[m] = walk(r, x, node_feature, node_kind, node_threshold, node_true,
+                             node_false, node_leaf)
+            m += 1
+    if m == 0:
+        return 0, 0.0
+    # Gather, sort by value, merge values within tolerance.
+    total = 0
+    for j in range(m):
+        total += leaf_start[leaves[j] + 1] - leaf_start[leaves[j]]
+    gv = np.empty(total)
+    gp = np.empty(total)
+    gt = np.empty(total, dtype=np.int64)
+    k = 0
+    for j in range(m):
+        lf = leaves[j]
+        for q in range(leaf_start[lf], leaf_start[lf + 1]):
+            gv[k] = leaf_values[q]
+            gp[k] = leaf_probs[q]
+            gt[k] = j
+            k += 1
+    order = np.argsort(gv, kind="mergesort")
+    tol = output_tol[out]
+    per_tree = np.zeros((m, total))
+    n = 0
+    for q in range(total):
+        i = order[q]
+        if n == 0 or gv[i] - buf_v[n - 1] > tol:
+            buf_v[n] = gv[i]
+            buf_p[n] = 0.0
+            n += 1
+        buf_p[n - 1] += gp[i] / m
+        per_tree[gt[i], n - 1] += gp[i]
+    dis = 0.0
+    for j in range(m):
+        tv = 0.0
+        for q in range(n):
+            tv += abs(per_tree[j, q] - buf_p[q])
+        dis += 0.5 * tv
+    return n, dis / m
+
+
+@nb.njit(cache=True)
+def novelty_core(state, action, visit_states, visit_start, lows, highs):
+    dim = state.size
+    best = 0.0
+    for i in range(dim):
+        if highs[i] > lows[i]:
+            best += 1.0
+    a0 = visit_start[action]
+    a1 = visit_start[action + 1]
+    for q in range(a0, a1):
+        d = 0.0
+        for i in range(dim):
+            span = highs[i] - lows[i]
+            if span > 0:
+                d += abs(state[i] - visit_states[q, i]) / span
+        if d < best:
+            best = d
+    return best
+
+
+@nb.njit(cache=True)
+def _draw(values, probs, n):
+    u = np.random.random()
+    acc = 0.0
+    for q in range(n):
+        acc += probs[q]
+        if u < acc:
+            return values[q]
+    return values[n - 1]
+
+
+@nb.njit(cache=True)
+def sample_core(arrs, state, x, dim, relative, episodic, out, buf_v, buf_p):
+    """Sample termination then each feature into ``out``; returns (expected reward, term)."""
+    n, _ = output_distribution(arrs, dim, x, buf_v, buf_p)
+    reward = NO_DATA_REWARD
+    if n > 0:
+        reward = 0.0
+        for q in range(n):
+            reward += buf_v[q] * buf_p[q]
+    term = False
+    if episodic:
+        n, _ = output_distribution(arrs, dim + 1, x, buf_v, buf_p)
+        if n > 0:
+            p = 0.0
+            for q in range(n):
+                p += buf_v[q] * buf_p[q]
+            term = np.random.random() < p
+    for f in range(dim):
+        n, _ = output_distribution(arrs, f, x, buf_v, buf_p)
+        if n == 0:
+            out[f] = state[f]
+        else:
+            v = _draw(buf_v, buf_p, n)
+            out[f] = state[f] + v if relative else v
+    return reward, term
+
+
+@nb.njit(cache=True)
+def seed_sampler(seed):
+    """Seed numba's generator used by the jitted samplers and the planner."""
+    np.random.seed(seed)

@@ -1,0 +1,78 @@
+"""Checks that need context: the env's spec. Each returns ``"reason: detail"`` or None."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from shared.description import EnvSpec
+from shared.messages import Action, Experience, Observation, Policy
+from shared.transition import Transition
+
+
+def action_check(num_actions: int) -> Callable[[Action], str | None]:
+    def check(msg: Action) -> str | None:
+        if not 0 <= msg.action < num_actions:
+            return f"out_of_range_action: action {msg.action} is not in 0..{num_actions - 1}"
+        return None
+
+    return check
+
+
+def _state_reason(spec: EnvSpec, state: Sequence[float], what: str) -> str | None:
+    if len(state) != spec.dim:
+        return f"wrong_dimension: {what} has {len(state)} features, the env has {spec.dim}"
+    problem = spec.state_problem(state)
+    if problem is not None:
+        return f"out_of_range_state: {what}: {problem}"
+    return None
+
+
+def observation_check(spec: EnvSpec) -> Callable[[Observation], str | None]:
+    def check(msg: Observation) -> str | None:
+        if msg.last_action is not None and not 0 <= msg.last_action < spec.num_actions:
+            return f"out_of_range_action: last_action {msg.last_action}"
+        return _state_reason(spec, msg.state, "state")
+
+    return check
+
+
+def experience_check(spec: EnvSpec) -> Callable[[Experience], str | None]:
+    def check(msg: Experience) -> str | None:
+        if not 0 <= msg.a < spec.num_actions:
+            return f"out_of_range_action: a={msg.a} is not in 0..{spec.num_actions - 1}"
+        return _state_reason(spec, msg.s, "s") or _state_reason(spec, msg.s2, "s2")
+
+    return check
+
+
+def policy_check(spec: EnvSpec) -> Callable[[Policy], str | None]:
+    def check(msg: Policy) -> str | None:
+        if msg.states.shape[1] != spec.dim:
+            return f"wrong_dimension: policy states have {msg.states.shape[1]} features"
+        if msg.q.shape[1] != spec.num_actions:
+            return f"wrong_dimension: policy has {msg.q.shape[1]} actions, env {spec.num_actions}"
+        return None
+
+    return check
+
+
+def transitions_to_experiences(seeds: Sequence[Transition], run: str,
+                               source: str) -> list[Experience]:
+    return [
+        Experience(run=run, actor_id=source, seq=i, episode=0, step=0,
+                   s=np.asarray(t.s, dtype=np.float64).tolist(), a=int(t.a), r=float(t.r),
+                   s2=np.asarray(t.s2, dtype=np.float64).tolist(), terminal=bool(t.terminal),
+                   seed=True)
+        for i, t in enumerate(seeds)
+    ]
+
+
+def experience_to_transition(e: Experience | dict[str, Any]) -> Transition:
+    if isinstance(e, dict):
+        return Transition(np.asarray(e["s"], dtype=np.float64), int(e["a"]), float(e["r"]),
+                          np.asarray(e["s2"], dtype=np.float64), bool(e["terminal"]))
+    return Transition(np.asarray(e.s, dtype=np.float64), e.a, e.r,
+                      np.asarray(e.s2, dtype=np.float64), e.terminal)
