@@ -174,7 +174,8 @@ class ActorLoop:
     def _ready(self, obs: Observation, row: Row | None) -> bool:
         if row is None or row.experience_seq < self.last_experience_seq:
             return False
-        return row.complete or (row.root_seq == obs.seq and row.rollouts >= (self.cfg.rollouts or 1))
+        budget = self.cfg.rollouts or 1
+        return row.complete or (row.root_seq == obs.seq and row.rollouts >= budget)
 
     def run_budgeted(self) -> None:
         while not self.stop.is_set():

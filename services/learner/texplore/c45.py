@@ -8,12 +8,18 @@ the largest: ``x > v`` and ``x == v`` (no ``==`` for the smallest value, where i
 ``x <= v``). Each candidate is skipped with probability ``skip_prob`` at every (re)build; the
 highest gain ratio wins, exact ties broken at random; a node is a leaf when its outputs are
 all equal or the best gain ratio is below ``min_gain_ratio``.
+
+The split search and subtree building are jitted (numba): each input column is sorted once
+per node and class counts are accumulated along the sorted order, so every threshold's gain
+ratio costs O(classes). Randomness comes from a per-tree splitmix64 state, so a tree is
+reproducible from its seed whatever else uses numpy's or numba's generators.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 GT = 0  # test ``x[feature] > threshold``
@@ -22,6 +28,179 @@ EQ = 1  # test ``x[feature] == threshold``
 MIN_GAIN_RATIO = 1e-4
 REBUILD_BELOW = 0.75  # rebuild when the leaf gave the observed output less than this
 _TIE_TOL = 1e-12
+
+
+# -- jitted core ----------------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def _uniform(rng):
+    """splitmix64 step on ``rng[0]``; a float in [0, 1)."""
+    s = rng[0] + np.uint64(0x9E3779B97F4A7C15)
+    rng[0] = s
+    z = s
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@nb.njit(cache=True)
+def _entropy(counts, n):
+    if n <= 0:
+        return 0.0
+    h = 0.0
+    for c in counts:
+        if c > 0:
+            p = c / n
+            h -= p * np.log2(p)
+    return h
+
+
+@nb.njit(cache=True)
+def gain_ratio(true_counts, false_counts):
+    """C4.5 gain ratio of a binary split given each side's class counts."""
+    na = true_counts.sum()
+    nb_ = false_counts.sum()
+    n = na + nb_
+    if na == 0 or nb_ == 0:
+        return 0.0
+    h = _entropy(true_counts + false_counts, n)
+    gain = h - (na * _entropy(true_counts, na) + nb_ * _entropy(false_counts, nb_)) / n
+    pa = na / n
+    split_info = -(pa * np.log2(pa) + (1.0 - pa) * np.log2(1.0 - pa))
+    return gain / split_info
+
+
+@nb.njit(cache=True)
+def _best_split(x, y, idx, lo, hi, n_classes, skip_prob, min_gain_ratio, rng):
+    """Best test for rows ``idx[lo:hi]``: (feature, kind, threshold, ratio); feature -1 = leaf."""
+    n = hi - lo
+    total = np.zeros(n_classes)
+    for k in range(lo, hi):
+        total[y[idx[k]]] += 1.0
+    distinct = 0
+    for c in range(n_classes):
+        if total[c] > 0:
+            distinct += 1
+    if distinct < 2:
+        return -1, 0, 0.0, 0.0
+    d = x.shape[1]
+    vals = np.empty(n)
+    cls = np.empty(n, dtype=np.int64)
+    below = np.zeros(n_classes)
+    group = np.zeros(n_classes)
+    best = -1.0
+    bf, bk, bt = -1, 0, 0.0
+    ties = 0
+    for j in range(d):
+        for k in range(n):
+            vals[k] = x[idx[lo + k], j]
+            cls[k] = y[idx[lo + k]]
+        order = np.argsort(vals, kind="mergesort")
+        below[:] = 0.0
+        group[:] = 0.0
+        first = True
+        for q in range(n - 1):
+            i = order[q]
+            below[cls[i]] += 1.0
+            group[cls[i]] += 1.0
+            v = vals[i]
+            if vals[order[q + 1]] == v:
+                continue
+            for kind in range(2):
+                if kind == EQ and first:
+                    continue
+                if skip_prob > 0.0 and _uniform(rng) < skip_prob:
+                    continue
+                if kind == GT:
+                    ratio = gain_ratio(total - below, below)
+                else:
+                    ratio = gain_ratio(group, total - group)
+                if ratio > best + _TIE_TOL * max(1.0, abs(best)):
+                    best, bf, bk, bt, ties = ratio, j, kind, v, 1
+                elif ratio >= best - _TIE_TOL * max(1.0, abs(best)):
+                    ties += 1
+                    if _uniform(rng) * ties < 1.0:  # reservoir choice among exact ties
+                        bf, bk, bt = j, kind, v
+            first = False
+            group[:] = 0.0
+    if bf < 0 or best < min_gain_ratio:
+        return -1, 0, 0.0, best
+    return bf, bk, bt, best
+
+
+@nb.njit(cache=True)
+def best_split_rows(x, y, idx, n_classes, skip_prob, min_gain_ratio, rng):
+    return _best_split(x, y, idx, 0, idx.size, n_classes, skip_prob, min_gain_ratio, rng)
+
+
+@nb.njit(cache=True)
+def build_subtree(x, y, idx, n_classes, skip_prob, min_gain_ratio, rng, root_split):
+    """Grow a subtree over ``idx`` (its root's split given by ``root_split`` when its
+    feature is >= 0, else searched). Returns flat arrays, node 0 the root:
+    feature (-1 leaf), kind, threshold, true child, false child, row range (start, end) in
+    the returned permutation of ``idx``, and per leaf its class counts (n_nodes x classes).
+    """
+    perm = idx.copy()
+    n = idx.size
+    cap = 2 * n + 1
+    feat = np.full(cap, -1, dtype=np.int64)
+    kind = np.zeros(cap, dtype=np.int64)
+    thr = np.zeros(cap)
+    tchild = np.full(cap, -1, dtype=np.int64)
+    fchild = np.full(cap, -1, dtype=np.int64)
+    start = np.zeros(cap, dtype=np.int64)
+    end = np.zeros(cap, dtype=np.int64)
+    start[0], end[0] = 0, n
+    tmp = np.empty(n, dtype=np.int64)
+    stack = np.empty(cap, dtype=np.int64)
+    stack[0] = 0
+    top = 1
+    m = 1
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        lo, hi = start[node], end[node]
+        if node == 0 and root_split[0] >= 0:
+            f, k, t = int(root_split[0]), int(root_split[1]), root_split[2]
+        else:
+            f, k, t, _ = _best_split(x, y, perm, lo, hi, n_classes, skip_prob,
+                                     min_gain_ratio, rng)
+        if f < 0:
+            continue
+        # Stable partition: rows passing the test first.
+        a = 0
+        for q in range(lo, hi):
+            v = x[perm[q], f]
+            if (v > t) if k == GT else (v == t):
+                tmp[a] = perm[q]
+                a += 1
+        b = a
+        for q in range(lo, hi):
+            v = x[perm[q], f]
+            if not ((v > t) if k == GT else (v == t)):
+                tmp[b] = perm[q]
+                b += 1
+        perm[lo:hi] = tmp[:b]
+        feat[node], kind[node], thr[node] = f, k, t
+        tchild[node], fchild[node] = m, m + 1
+        start[m], end[m] = lo, lo + a
+        start[m + 1], end[m + 1] = lo + a, hi
+        stack[top] = m + 1
+        stack[top + 1] = m
+        top += 2
+        m += 2
+    counts = np.zeros((m, n_classes), dtype=np.int64)
+    for node in range(m):
+        if feat[node] < 0:
+            for q in range(start[node], end[node]):
+                counts[node, y[perm[q]]] += 1
+    return (feat[:m], kind[:m], thr[:m], tchild[:m], fchild[:m], start[:m], end[:m], perm,
+            counts)
+
+
+# -- Python tree ------------------------------------------------------------------------------
 
 
 @dataclass(slots=True)
@@ -64,88 +243,8 @@ class Node:
         return float(hit[0]) / total if hit.size else 0.0
 
 
-def _xlogx(m: np.ndarray) -> np.ndarray:
-    return m * np.log2(np.maximum(m, 1))
-
-
-def _entropy_rows(counts: np.ndarray) -> np.ndarray:
-    """Entropy (bits) of each row of a count matrix."""
-    n = counts.sum(axis=1).astype(np.float64)
-    return np.log2(np.maximum(n, 1)) - _xlogx(counts.astype(np.float64)).sum(axis=1) / np.maximum(
-        n, 1
-    )
-
-
-def candidate_gain_ratios(
-    xn: np.ndarray, yn: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every candidate test at a node: (feature, kind, threshold, gain ratio) arrays.
-
-    Vectorised: each input column is sorted once and class counts on either side of every
-    threshold come from cumulative counts along the sorted order.
-    """
-    n, d = xn.shape
-    classes, local = np.unique(yn, return_inverse=True)
-    c = classes.size
-    order = np.argsort(xn, axis=0, kind="stable")
-    vs = np.take_along_axis(xn, order, axis=0)
-    ys = local[order]  # (n, d) class of the k-th smallest value of each column
-    cum = np.cumsum(np.eye(c, dtype=np.int32)[ys], axis=0)  # (n, d, c)
-    total = cum[-1, 0]
-    # Column-major boundaries: position k ends a group of equal values (not the last one).
-    js, ks = np.nonzero((vs[1:] != vs[:-1]).T)
-    empty = np.empty(0)
-    if js.size == 0:
-        return empty.astype(np.int64), empty.astype(np.int64), empty, empty
-    below = cum[ks, js]  # counts with x <= v
-    # ``x > v``: true side is everything above.
-    gt_true = total - below
-    gt_false = below
-    # ``x == v`` for groups that are not the smallest: counts inside the group.
-    same_col = np.r_[False, js[1:] == js[:-1]]
-    prev_k = np.r_[0, ks[:-1]]
-    eq_sel = np.nonzero(same_col)[0]
-    eq_true = below[eq_sel] - cum[prev_k[eq_sel], js[eq_sel]]
-    eq_false = total - eq_true
-
-    feat = np.r_[js, js[eq_sel]].astype(np.int64)
-    kind = np.r_[np.full(js.size, GT), np.full(eq_sel.size, EQ)].astype(np.int64)
-    thr = np.r_[vs[ks, js], vs[ks[eq_sel], js[eq_sel]]]
-    a = np.concatenate([gt_true, eq_true])
-    b = np.concatenate([gt_false, eq_false])
-    na = a.sum(axis=1).astype(np.float64)
-    nb = b.sum(axis=1).astype(np.float64)
-    h_parent = float(_entropy_rows(total[None, :])[0])
-    gain = h_parent - (na * _entropy_rows(a) + nb * _entropy_rows(b)) / n
-    split_info = _entropy_rows(np.stack([na, nb], axis=1))
-    ratio = np.where(split_info > 0, gain / np.maximum(split_info, 1e-300), 0.0)
-    return feat, kind, thr, ratio
-
-
-def best_split(
-    xn: np.ndarray,
-    yn: np.ndarray,
-    skip_prob: float,
-    rng: np.random.Generator,
-    min_gain_ratio: float = MIN_GAIN_RATIO,
-) -> Split | None:
-    """The winning test at a node with inputs ``xn`` and classes ``yn``, or None for a leaf."""
-    if yn.size < 2 or np.all(yn == yn[0]):
-        return None
-    feat, kind, thr, ratio = candidate_gain_ratios(xn, yn)
-    if ratio.size == 0:
-        return None
-    if skip_prob > 0:
-        keep = rng.random(ratio.size) >= skip_prob
-        feat, kind, thr, ratio = feat[keep], kind[keep], thr[keep], ratio[keep]
-        if ratio.size == 0:
-            return None
-    top = float(ratio.max())
-    if top < min_gain_ratio:
-        return None
-    ties = np.nonzero(ratio >= top - _TIE_TOL * max(1.0, abs(top)))[0]
-    k = int(ties[rng.integers(ties.size)]) if ties.size > 1 else int(ties[0])
-    return Split(int(feat[k]), int(kind[k]), float(thr[k]), float(ratio[k]))
+def new_rng_state(rng: np.random.Generator) -> np.ndarray:
+    return np.array([rng.integers(0, 2**63)], dtype=np.uint64)
 
 
 class C45Tree:
@@ -161,7 +260,7 @@ class C45Tree:
             raise ValueError(f"skip_prob must be in [0, 1), got {skip_prob}")
         self.skip_prob = skip_prob
         self.min_gain_ratio = min_gain_ratio
-        self.rng = rng if rng is not None else np.random.default_rng()
+        self.rng_state = new_rng_state(rng if rng is not None else np.random.default_rng())
         self.root: Node | None = None
         self.version = 0  # bumped whenever the tree's predictions may have changed
         self.rebuilds = 0
@@ -172,18 +271,27 @@ class C45Tree:
 
     # -- building -------------------------------------------------------------------------
 
-    def _build(self, idx: np.ndarray, x: np.ndarray, y: np.ndarray) -> Node:
-        node = Node(idx)
-        split = best_split(x[idx], y[idx], self.skip_prob, self.rng, self.min_gain_ratio)
-        if split is None:
-            node.classes, node.counts = np.unique(y[idx], return_counts=True)
-            return node
-        node.split = split
-        col = x[idx, split.feature]
-        mask = col > split.threshold if split.kind == GT else col == split.threshold
-        node.true = self._build(idx[mask], x, y)
-        node.false = self._build(idx[~mask], x, y)
-        return node
+    def best_split(self, idx: np.ndarray, x: np.ndarray, y: np.ndarray) -> Split | None:
+        f, k, t, r = best_split_rows(x, y, idx, int(y.max()) + 1, self.skip_prob,
+                                     self.min_gain_ratio, self.rng_state)
+        return None if f < 0 else Split(int(f), int(k), float(t), float(r))
+
+    def _build(self, idx: np.ndarray, x: np.ndarray, y: np.ndarray,
+               root_split: Split | None = None) -> Node:
+        given = np.array([-1.0, 0.0, 0.0]) if root_split is None else \
+            np.array([root_split.feature, root_split.kind, root_split.threshold], dtype=np.float64)
+        feat, kind, thr, tch, fch, start, end, perm, counts = build_subtree(
+            x, y, idx, int(y.max()) + 1, self.skip_prob, self.min_gain_ratio, self.rng_state,
+            given)
+        nodes = [Node(perm[start[k]:end[k]]) for k in range(feat.size)]
+        for k, node in enumerate(nodes):
+            if feat[k] < 0:
+                nz = np.nonzero(counts[k])[0]
+                node.classes, node.counts = nz, counts[k, nz]
+            else:
+                node.split = Split(int(feat[k]), int(kind[k]), float(thr[k]), 0.0)
+                node.true, node.false = nodes[tch[k]], nodes[fch[k]]
+        return nodes[0]
 
     def fit(self, idx: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
         """Batch (re)build from the rows ``idx``."""
@@ -221,7 +329,7 @@ class C45Tree:
             self._count_into(leaf, cls)
             self.version += 1
             return False
-        self._rebuild_path(path, row, x, y)
+        self._rebuild_path(path, x, y)
         self.version += 1
         self.rebuilds += 1
         return True
@@ -237,32 +345,19 @@ class C45Tree:
             leaf.classes = np.r_[leaf.classes, cls][order]
             leaf.counts = np.r_[leaf.counts, 1][order]
 
-    def _rebuild_path(self, path: list[Node], row: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    def _rebuild_path(self, path: list[Node], x: np.ndarray, y: np.ndarray) -> None:
         parent: Node | None = None
         for node in path:
-            split = best_split(
-                x[node.idx], y[node.idx], self.skip_prob, self.rng, self.min_gain_ratio
-            )
-            same = (
-                split is not None
-                and node.split is not None
-                and split.feature == node.split.feature
-                and split.kind == node.split.kind
-                and split.threshold == node.split.threshold
-            )
-            if same:
+            split = self.best_split(node.idx, x, y)
+            old = node.split
+            if split is not None and old is not None and (split.feature, split.kind,
+                                                          split.threshold) == (
+                    old.feature, old.kind, old.threshold):
                 parent = node
                 continue
             # The test changed: rebuild this whole subtree (its root uses the drawn split).
-            fresh = Node(node.idx)
-            if split is None:
-                fresh.classes, fresh.counts = np.unique(y[node.idx], return_counts=True)
-            else:
-                fresh.split = split
-                col = x[node.idx, split.feature]
-                mask = col > split.threshold if split.kind == GT else col == split.threshold
-                fresh.true = self._build(node.idx[mask], x, y)
-                fresh.false = self._build(node.idx[~mask], x, y)
+            fresh = self._build(node.idx, x, y, root_split=split) if split is not None else \
+                self._leaf(node.idx, y)
             if parent is None:
                 self.root = fresh
             elif parent.true is node:
@@ -270,6 +365,12 @@ class C45Tree:
             else:
                 parent.false = fresh
             return
+
+    @staticmethod
+    def _leaf(idx: np.ndarray, y: np.ndarray) -> Node:
+        node = Node(idx)
+        node.classes, node.counts = np.unique(y[idx], return_counts=True)
+        return node
 
     # -- prediction -----------------------------------------------------------------------
 

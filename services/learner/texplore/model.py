@@ -220,7 +220,8 @@ class TexploreModel:
     # -- checkpoints ----------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, np.ndarray | int | float]:
-        """Config, every experience, each tree's bag and the generators' states.
+        """Config, every experience, each tree's bag and the generators' states (numpy
+        arrays and scalars only, so any array codec can carry it).
 
         :meth:`load_state_dict` batch-refits each tree on its stored bag (the same data in
         the same trees; the skipped tests are drawn afresh) and restores the generators.
@@ -245,6 +246,8 @@ class TexploreModel:
             "h": np.array(raw["h"], dtype=np.int64).reshape(n, self.history),
             "recent": np.array(self._recent, dtype=np.int64),
             "membership": member,
+            "tree_rng": np.array([[t.rng_state[0] for t in f.trees] for f in self.forests],
+                                 dtype=np.uint64),
             "rng_states": np.frombuffer(json.dumps(rng_states).encode(), dtype=np.uint8).copy(),
         }
 
@@ -279,8 +282,11 @@ class TexploreModel:
             rows = [np.nonzero(member[:, o, t])[0].tolist() for t in range(self.n_trees)]
             forest.refit(x, values, rows)
         states = json.loads(np.asarray(d["rng_states"], dtype=np.uint8).tobytes().decode())
-        for forest, st in zip(self.forests, states, strict=True):
+        tree_rng = np.asarray(d["tree_rng"], dtype=np.uint64)
+        for o, (forest, st) in enumerate(zip(self.forests, states, strict=True)):
             forest.rng.bit_generator.state = st
+            for t, tree in enumerate(forest.trees):
+                tree.rng_state[0] = tree_rng[o, t]
         self._recent = [int(v) for v in np.asarray(d["recent"])]
         self.version += 1
 

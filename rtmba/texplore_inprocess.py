@@ -1,0 +1,122 @@
+"""TEXPLORE in one process, no bus: env + TexploreModel + UCTPlanner, budgeted planning.
+
+One control step: plan K rollouts from the real state, act (greedy or epsilon-greedy on Q),
+observe, update the model with the new transition, hand the planner the new snapshot.
+Episodes are capped at ``max_steps_per_episode`` (a capped episode is not terminal).
+
+    python -m rtmba.texplore_inprocess --steps 6000 --seeds 1 2 3 --novelty 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from services.env.base import Environment
+from services.env.registry import make_env
+from services.learner.texplore import TexploreModel
+from services.planner.uct import Exploration, UCTPlanner, choose_action
+from shared.transition import Transition
+
+
+@dataclass
+class RunConfig:
+    steps: int = 6000
+    rollouts: int = 300  # K rollouts per action
+    max_steps_per_episode: int = 1000
+    gamma: float = 0.99
+    lam: float = 0.1
+    max_depth: int = 200
+    n_trees: int = 5
+    relative: bool = True
+    epsilon: float = 0.0
+    variance: float = 0.0  # VANIR v
+    novelty: float = 0.0  # VANIR n
+
+
+@dataclass
+class RunResult:
+    seed: int
+    rewards: list[float] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+    plan_seconds: float = 0.0
+    learn_seconds: float = 0.0
+
+    @property
+    def cumulative(self) -> float:
+        return float(np.sum(self.rewards))
+
+
+def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
+    spec = env.spec
+    model = TexploreModel(spec, n_trees=cfg.n_trees, relative=cfg.relative, seed=seed)
+    planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
+                         exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty))
+    rng = np.random.default_rng(seed + 7919)
+    for t in env.seed_experiences():
+        model.add(t)
+    planner.set_model(model.snapshot(), model.version)
+    out = RunResult(seed)
+    t_start = time.perf_counter()
+    s, _ = env.reset(seed=seed)
+    ep_return, ep_steps = 0.0, 0
+    for _ in range(cfg.steps):
+        t0 = time.perf_counter()
+        planner.plan(s, max_rollouts=cfg.rollouts)
+        a = choose_action(planner.q_values(s), rng, cfg.epsilon)
+        out.plan_seconds += time.perf_counter() - t0
+        s2, r, terminated, _, _ = env.step(a)
+        t0 = time.perf_counter()
+        model.add_batch([Transition(s, a, float(r), s2, bool(terminated))])
+        planner.set_model(model.snapshot(), model.version)
+        out.learn_seconds += time.perf_counter() - t0
+        out.rewards.append(float(r))
+        ep_return += r
+        ep_steps += 1
+        s = s2
+        if terminated or ep_steps >= cfg.max_steps_per_episode:
+            out.returns.append(ep_return)
+            ep_return, ep_steps = 0.0, 0
+            s, _ = env.reset()
+    out.seconds = time.perf_counter() - t_start
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="taxi", help="built-in env name")
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="one run per seed")
+    p.add_argument("--steps", type=int, default=RunConfig.steps, help="steps per run")
+    p.add_argument("--rollouts", type=int, default=RunConfig.rollouts,
+                   help="K, UCT rollouts per action")
+    p.add_argument("--max-depth", type=int, default=RunConfig.max_depth,
+                   help="rollout depth limit")
+    p.add_argument("--absolute", action="store_true",
+                   help="model absolute next values instead of relative changes")
+    p.add_argument("--epsilon", type=float, default=0.0, help="epsilon-greedy real actions")
+    p.add_argument("--variance", type=float, default=0.0, help="VANIR v (tree disagreement)")
+    p.add_argument("--novelty", type=float, default=0.0, help="VANIR n (novelty distance)")
+    args = p.parse_args(argv)
+    cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, max_depth=args.max_depth,
+                    relative=not args.absolute, epsilon=args.epsilon, variance=args.variance,
+                    novelty=args.novelty)
+    results = []
+    for seed in args.seeds:
+        res = run(make_env(args.env, None, seed), cfg, seed)
+        results.append({
+            "seed": seed, "cumulative": res.cumulative, "episodes": len(res.returns),
+            "returns": res.returns, "seconds": round(res.seconds, 1),
+            "plan_seconds": round(res.plan_seconds, 1),
+            "learn_seconds": round(res.learn_seconds, 1),
+        })
+        print(json.dumps(results[-1]), flush=True)
+    print(json.dumps({"config": asdict(cfg), "cumulative": [r["cumulative"] for r in results]}))
+
+
+if __name__ == "__main__":
+    main()

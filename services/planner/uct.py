@@ -1,0 +1,427 @@
+"""UCT over a sampled TEXPLORE forest model (RTMBA's planning thread, in process).
+
+Rollouts start at the agent's real state; each step picks the UCB1 action
+Q(s,a) + B * 2 * sqrt(ln N(s) / N(s,a)), B = max(rrange, 1) / (1 - gamma), samples
+termination then the next state from the model, and backs up
+Q(s,a) += alpha (target - Q(s,a)), alpha = 10 / (N(s,a) + 10), passing
+lambda * target + (1 - lambda) * max_a Q(s, a) to the step above. A terminal outcome's
+target is its reward alone; the depth limit bootstraps from max_a Q; a state repeated on one
+path is updated once (at its first visit).
+
+States live in an integer-indexed table (a key per discretised state: discrete features
+rounded, continuous ones in ``nstates`` bins, history actions appended). Per (state,
+action) the model's prediction is cached as per-feature CDFs plus expected reward,
+termination probability and intrinsic bonus (VANIR: ``variance`` x disagreement +
+``novelty`` x distance to the nearest real (state, action)); the cache is refreshed lazily
+after a model change, when every state's counts are also capped (N(s,a) <= 10,
+N(s) <= 10 x actions) so new information can move the values. The rollout loop is jitted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from shared.description import EnvSpec
+from shared.snapshots.forest import ForestSnapshot, novelty_core, output_distribution, seed_sampler
+
+COUNT_CAP = 10
+OUT_OF_BOUNDS_EPS = 1e-6
+_CHUNK = 32  # rollouts per jitted call when planning against a deadline
+
+
+@dataclass(frozen=True)
+class Exploration:
+    """How the agent explores: ``epsilon`` for epsilon-greedy real actions (see
+    :func:`choose_action`), ``variance`` (v) and ``novelty`` (n) weights of VANIR's intrinsic
+    rewards added to the model's reward in rollouts. All zero: greedy on the averaged model."""
+
+    epsilon: float = 0.0
+    variance: float = 0.0
+    novelty: float = 0.0
+
+
+def choose_action(q: np.ndarray, rng: np.random.Generator, epsilon: float = 0.0) -> int:
+    """Epsilon-greedy on ``q`` with ties broken at random."""
+    if epsilon > 0 and rng.random() < epsilon:
+        return int(rng.integers(q.size))
+    best = np.flatnonzero(q >= q.max() - 1e-12)
+    return int(best[rng.integers(best.size)]) if best.size > 1 else int(best[0])
+
+
+# -- jitted core ------------------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def state_key(s, key_low, key_scale, key_off, key_radix):
+    key = np.int64(0)
+    for i in range(s.size):
+        b = np.int64(np.floor((s[i] - key_low[i]) * key_scale[i] + key_off[i]))
+        b = min(max(b, 0), key_radix[i] - 1)
+        key = key * key_radix[i] + b  # wraps (a hash) if the radix product overflows
+    return key
+
+
+@nb.njit(cache=True)
+def _lookup_or_add(s, keymap, kp, states, q, nsa, ns, c_ver, counters):
+    key = state_key(s, kp[0], kp[1], kp[2], kp[3])
+    if key in keymap:
+        return keymap[key]
+    sid = counters[0]
+    counters[0] += 1
+    keymap[key] = sid
+    states[sid] = s
+    for a in range(q.shape[1]):
+        q[sid, a] = np.random.random() * 0.01
+        nsa[sid, a] = 1.0
+        c_ver[sid, a] = -1
+    ns[sid] = 1.0
+    return sid
+
+
+@nb.njit(cache=True)
+def _ucb(sid, q, nsa, ns, bonus_scale):
+    best = -np.inf
+    choice = 0
+    log_n = np.log(ns[sid])
+    for a in range(q.shape[1]):
+        v = q[sid, a] + bonus_scale * 2.0 * np.sqrt(log_n / nsa[sid, a])
+        if v > best:
+            best = v
+            choice = a
+    return choice
+
+
+@nb.njit(cache=True)
+def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start, lows, highs,
+          fparams, iparams, counters, x, buf_v, buf_p):
+    """Cache the model's prediction for (state ``sid``, action ``a``)."""
+    c_ver, c_r, c_t, c_b, c_off, c_len = cache
+    dim, n_act, n_hist, relative, episodic = iparams[1], iparams[2], iparams[3], iparams[4], \
+        iparams[5]
+    sv = states[sid]
+    x[:] = 0.0
+    x[:dim] = sv[:dim]
+    x[dim + a] = 1.0
+    for k in range(n_hist):
+        h = int(sv[dim + k])
+        if h >= 0:
+            x[dim + n_act * (1 + k) + h] = 1.0
+    dis_total = 0.0
+    for f in range(dim):
+        n, dis = output_distribution(arrs, f, x, buf_v, buf_p)
+        dis_total += dis
+        off = counters[1]
+        if n == 0:
+            pool_v[off] = 0.0 if relative else sv[f]
+            pool_c[off] = 1.0
+            n = 1
+        else:
+            acc = 0.0
+            for q in range(n):
+                pool_v[off + q] = buf_v[q]
+                acc += buf_p[q]
+                pool_c[off + q] = acc
+            pool_c[off + n - 1] = 1.0
+        c_off[sid, a, f] = off
+        c_len[sid, a, f] = n
+        counters[1] += n
+    n, dis = output_distribution(arrs, dim, x, buf_v, buf_p)
+    dis_total += dis
+    r = -0.001
+    if n > 0:
+        r = 0.0
+        for q in range(n):
+            r += buf_v[q] * buf_p[q]
+    t = 0.0
+    if episodic:
+        n, dis = output_distribution(arrs, dim + 1, x, buf_v, buf_p)
+        dis_total += dis
+        for q in range(n):
+            t += buf_v[q] * buf_p[q]
+        t = min(max(t, 0.0), 1.0)
+    bonus = fparams[3] * dis_total
+    if fparams[4] != 0.0:
+        bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows, highs)
+    c_r[sid, a] = r
+    c_t[sid, a] = t
+    c_b[sid, a] = bonus
+    c_ver[sid, a] = counters[3]
+
+
+@nb.njit(cache=True)
+def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cache, pool_v,
+              pool_c, arrs, visit_states, visit_start, lows, highs, fparams, iparams, counters,
+              path_sid, path_a, path_r, path_first):
+    """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done).
+    Status 1: the state table, 2: the prediction pool needs to grow first."""
+    gamma, lam, bonus_scale = fparams[0], fparams[1], fparams[2]
+    max_depth, dim, n_act, n_hist, relative, episodic, need = (
+        iparams[0], iparams[1], iparams[2], iparams[3], iparams[4], iparams[5], iparams[6])
+    c_ver, c_r, c_t, c_b, c_off, c_len = cache
+    d_all = dim + n_hist
+    s = np.empty(d_all)
+    s2 = np.empty(d_all)
+    x = np.empty(dim + n_act * (1 + n_hist))
+    buf_v = np.empty(need)
+    buf_p = np.empty(need)
+    done = 0
+    steps = 0
+    for _ in range(n_roll):
+        if counters[0] + max_depth + 1 > states.shape[0]:
+            counters[4] += steps
+            return 1, done
+        if counters[1] + (max_depth + 1) * dim * need > pool_v.size:
+            counters[4] += steps
+            return 2, done
+        counters[2] += 1
+        st = counters[2]
+        s[:] = root
+        depth = 0
+        terminal = False
+        tail = 0.0
+        while True:
+            sid = _lookup_or_add(s, keymap, kp, states, q, nsa, ns, c_ver, counters)
+            if depth == 0:
+                rootcnt[sid] += 1
+            if depth >= max_depth:
+                tail = q[sid].max()
+                break
+            a = _ucb(sid, q, nsa, ns, bonus_scale)
+            if c_ver[sid, a] != counters[3]:
+                _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start,
+                      lows, highs, fparams, iparams, counters, x, buf_v, buf_p)
+            path_sid[depth] = sid
+            path_a[depth] = a
+            path_r[depth] = c_r[sid, a] + c_b[sid, a]
+            path_first[depth] = stamp[sid] != st
+            stamp[sid] = st
+            depth += 1
+            if episodic and np.random.random() < c_t[sid, a]:
+                terminal = True
+                break
+            inside = True
+            for f in range(dim):
+                off = c_off[sid, a, f]
+                n = c_len[sid, a, f]
+                u = np.random.random()
+                k = 0
+                while k < n - 1 and u >= pool_c[off + k]:
+                    k += 1
+                v = pool_v[off + k]
+                s2[f] = s[f] + v if relative else v
+                if s2[f] < lows[f] - OUT_OF_BOUNDS_EPS or s2[f] > highs[f] + OUT_OF_BOUNDS_EPS:
+                    inside = False
+            if n_hist > 0:
+                for k in range(n_hist - 1, 0, -1):
+                    s2[dim + k] = s[dim + k - 1]
+                s2[dim] = a
+            if inside:
+                s[:] = s2
+            elif n_hist > 0:  # the features stay put, the action still enters the history
+                s[dim:] = s2[dim:]
+        steps += depth
+        g = tail
+        for k in range(depth - 1, -1, -1):
+            if terminal and k == depth - 1:
+                target = path_r[k]
+            else:
+                target = path_r[k] + gamma * g
+            sid = path_sid[k]
+            a = path_a[k]
+            if path_first[k]:
+                nsa[sid, a] += 1.0
+                ns[sid] += 1.0
+                q[sid, a] += 10.0 / (nsa[sid, a] + 10.0) * (target - q[sid, a])
+            g = lam * target + (1.0 - lam) * q[sid].max()
+        done += 1
+    counters[4] += steps
+    return 0, done
+
+
+# -- Python planner ---------------------------------------------------------------------------
+
+
+class UCTPlanner:
+    def __init__(
+        self,
+        spec: EnvSpec,
+        gamma: float = 0.99,
+        lam: float = 0.1,
+        max_depth: int = 200,
+        seed: int = 0,
+        exploration: Exploration | None = None,
+        history: int = 0,
+        nstates: int = 10,
+        capacity: int = 1024,
+    ) -> None:
+        if not 0.0 <= gamma < 1.0:
+            raise ValueError(f"gamma must be in [0, 1), got {gamma}")
+        if max_depth < 1:
+            raise ValueError(f"max_depth must be >= 1, got {max_depth}")
+        self.spec = spec
+        self.gamma, self.lam, self.max_depth = gamma, lam, max_depth
+        self.exploration = exploration or Exploration()
+        self.history = history
+        self.dim = spec.dim
+        self.num_actions = spec.num_actions
+        seed_sampler(seed)
+        # Key parameters: discrete features round, continuous ones fall in ``nstates`` bins,
+        # history entries (-1 = none) take num_actions + 1 values.
+        lows, highs = spec.lows, spec.highs
+        low, scale, off, radix = [], [], [], []
+        for f, lo, hi in zip(spec.features, lows, highs, strict=True):
+            if f.discrete:
+                low.append(lo), scale.append(1.0), off.append(0.5)
+                radix.append(int(round(hi - lo)) + 1)
+            else:
+                low.append(lo), scale.append(nstates / max(hi - lo, 1e-12)), off.append(0.0)
+                radix.append(nstates)
+        for _ in range(history):
+            low.append(-1.0), scale.append(1.0), off.append(0.5)
+            radix.append(self.num_actions + 1)
+        self._kp = (np.array(low), np.array(scale), np.array(off), np.array(radix, np.int64))
+        self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
+        self._alloc(capacity)
+        self._pool_v = np.zeros(1 << 16)
+        self._pool_c = np.zeros(1 << 16)
+        # counters: states used, pool used, rollout stamp, model version, simulated steps
+        self._counters = np.zeros(5, dtype=np.int64)
+        self._path_sid = np.zeros(max_depth + 1, np.int64)
+        self._path_a = np.zeros(max_depth + 1, np.int64)
+        self._path_r = np.zeros(max_depth + 1)
+        self._path_first = np.zeros(max_depth + 1, np.bool_)
+        self._fparams = np.array([gamma, lam, max(spec.reward_range, 1.0) / (1.0 - gamma),
+                                  self.exploration.variance, self.exploration.novelty])
+        self._snapshot: ForestSnapshot | None = None
+        self.model_version: Any = None
+
+    def _alloc(self, cap: int) -> None:
+        d, a = self.dim + self.history, self.num_actions
+        self._states = np.zeros((cap, d))
+        self._q = np.zeros((cap, a))
+        self._nsa = np.ones((cap, a))
+        self._ns = np.ones(cap)
+        self._stamp = np.zeros(cap, np.int64)
+        self._rootcnt = np.zeros(cap, np.int64)
+        self._cache = (np.full((cap, a), -1, np.int64), np.zeros((cap, a)), np.zeros((cap, a)),
+                       np.zeros((cap, a)), np.zeros((cap, a, self.dim), np.int64),
+                       np.zeros((cap, a, self.dim), np.int64))
+
+    def _grow_states(self) -> None:
+        old = (self._states, self._q, self._nsa, self._ns, self._stamp, self._rootcnt,
+               *self._cache)
+        n = self._states.shape[0]
+        self._alloc(2 * n)
+        new = (self._states, self._q, self._nsa, self._ns, self._stamp, self._rootcnt,
+               *self._cache)
+        for o, w in zip(old, new, strict=True):
+            w[:n] = o
+
+    def _grow_pool(self) -> None:
+        self._pool_v = np.concatenate([self._pool_v, np.zeros_like(self._pool_v)])
+        self._pool_c = np.concatenate([self._pool_c, np.zeros_like(self._pool_c)])
+
+    # -- model ----------------------------------------------------------------------------
+
+    def set_model(self, model: ForestSnapshot | Any, version: Any = None) -> None:
+        """Plan against ``model`` (a :class:`ForestSnapshot` or anything with ``snapshot()``).
+
+        A new ``version`` (or None, meaning always new) marks every cached prediction stale
+        and caps the visit counts.
+        """
+        snap = model if isinstance(model, ForestSnapshot) else model.snapshot()
+        if snap.dim != self.dim or snap.num_actions != self.num_actions or \
+                snap.history != self.history:
+            raise ValueError("model does not match the planner's spec/history")
+        if version is not None and version == self.model_version and self._snapshot is not None:
+            return
+        self._snapshot = snap
+        self.model_version = version
+        self._arrs = snap.arrays()
+        self._need = max(1, snap.n_trees * snap.max_leaf_size)
+        self._counters[3] += 1  # every cached prediction is now stale
+        self._counters[1] = 0  # so the pool can be reused from the start
+        n = int(self._counters[0])
+        np.minimum(self._nsa[:n], COUNT_CAP, out=self._nsa[:n])
+        np.minimum(self._ns[:n], COUNT_CAP * self.num_actions, out=self._ns[:n])
+
+    # -- planning -------------------------------------------------------------------------
+
+    def _root(self, state: Any, history: Any) -> np.ndarray:
+        s = np.asarray(state, dtype=np.float64)
+        if s.shape != (self.dim,):
+            raise ValueError(f"state must have shape ({self.dim},)")
+        h = np.full(self.history, -1.0)
+        hh = np.asarray(history, dtype=np.float64)[: self.history]
+        h[: hh.size] = hh
+        return np.r_[s, h]
+
+    def plan(self, root_state: Any, max_rollouts: int | None = None,
+             deadline_s: float | None = None, history: Any = ()) -> int:
+        """Rollouts from ``root_state`` until ``max_rollouts`` are done or ``deadline_s``
+        (a ``time.perf_counter()`` instant) passes; returns the number done."""
+        if self._snapshot is None:
+            raise RuntimeError("set_model() before plan()")
+        if max_rollouts is None and deadline_s is None:
+            raise ValueError("give max_rollouts, deadline_s or both")
+        root = self._root(root_state, history)
+        total = 0
+        while max_rollouts is None or total < max_rollouts:
+            if deadline_s is not None and time.perf_counter() >= deadline_s:
+                break
+            want = _CHUNK if deadline_s is not None else max_rollouts - total
+            if max_rollouts is not None:
+                want = min(want, max_rollouts - total)
+            status, done = _rollouts(
+                want, root, self._keymap, self._kp, self._states, self._q, self._nsa, self._ns,
+                self._stamp, self._rootcnt, self._cache, self._pool_v, self._pool_c, self._arrs,
+                self._snapshot.visit_states, self._snapshot.visit_start, self._snapshot.lows,
+                self._snapshot.highs, self._fparams, self._iparams(), self._counters,
+                self._path_sid, self._path_a, self._path_r, self._path_first)
+            total += int(done)
+            if status == 1:
+                self._grow_states()
+            elif status == 2:
+                self._grow_pool()
+        return total
+
+    def _iparams(self) -> np.ndarray:
+        snap = self._snapshot
+        assert snap is not None
+        return np.array([self.max_depth, self.dim, self.num_actions, self.history,
+                         snap.relative, snap.episodic, self._need], dtype=np.int64)
+
+    # -- reading values -------------------------------------------------------------------
+
+    def _sid(self, state: Any, history: Any) -> int:
+        key = state_key(self._root(state, history), *self._kp)
+        return int(self._keymap.get(key, -1))
+
+    def q_values(self, state: Any, history: Any = ()) -> np.ndarray:
+        """Q(s, .) (zeros for a state never planned from or through)."""
+        sid = self._sid(state, history)
+        return self._q[sid].copy() if sid >= 0 else np.zeros(self.num_actions)
+
+    def counts(self, state: Any, history: Any = ()) -> tuple[np.ndarray, float]:
+        """(N(s, .), N(s)); counts start at 1."""
+        sid = self._sid(state, history)
+        if sid < 0:
+            return np.ones(self.num_actions), 1.0
+        return self._nsa[sid].copy(), float(self._ns[sid])
+
+    def rollouts_from(self, state: Any, history: Any = ()) -> int:
+        sid = self._sid(state, history)
+        return int(self._rootcnt[sid]) if sid >= 0 else 0
+
+    @property
+    def num_states(self) -> int:
+        return int(self._counters[0])
+
+    @property
+    def simulated_steps(self) -> int:
+        return int(self._counters[4])

@@ -1,0 +1,47 @@
+"""R-Max learns stochastic Taxi through the whole system: five processes, one router."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.integration.conftest import Processes, read_episodes, read_json, rtmba_cmd
+
+
+def window_mean(rewards: list[float], first: int, last: int) -> float:
+    chunk = rewards[first - 1:last]
+    return sum(chunk) / len(chunk)
+
+
+def test_rmax_learns_stochastic_taxi_budgeted(processes: Processes, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    proc = processes.start(
+        rtmba_cmd("run", "--env", "taxi", "--agent", "rmax", "--episodes", "100",
+                  "--rollouts", "1", "--seed", "3", "--run-dir", str(run_dir),
+                  "--timeout", "400", "--quiet"),
+        log=tmp_path / "supervisor.log",
+    )
+    assert proc.wait(timeout=420) == 0, (tmp_path / "supervisor.log").read_text()[-3000:]
+    rewards = [float(r["reward"]) for r in read_episodes(run_dir)]
+    assert len(rewards) == 100
+    late = window_mean(rewards, 61, 100)
+    early = window_mean(rewards, 1, 20)
+    print(f"R-Max Taxi seed 3: episodes 1-20 {early:.1f}, 61-100 {late:.1f}")
+    assert late >= -150, f"mean reward of episodes 61-100 is {late:.1f}"
+    assert late > early + 500  # it learned, not just got lucky
+
+    metrics = read_json(run_dir / "metrics.json")
+    # Every transition the env produced reached the learner.
+    steps = sum(int(r["steps"]) for r in read_episodes(run_dir))
+    assert metrics["experiences"]["sent"] == steps
+    assert metrics["experiences"]["learned"] == steps
+    assert metrics["learner"]["model_versions"] > 100
+    assert metrics["planner"]["updates"] > 100
+    assert metrics["actor"]["fallback_actions"] == 0
+    for name in ("router", "env", "learner", "planner", "actor"):
+        assert metrics["services"][name]["restarts"] == 0
+    services = read_json(run_dir / "services.json")
+    assert {s["name"] for s in services} == {"router", "env", "learner", "planner", "actor"}
+    assert all(not s["alive"] for s in services)
+    assert (run_dir / "config.toml").read_text().count("[actor]") == 1
+    for name in ("router", "env", "learner", "planner", "actor"):
+        assert (run_dir / "logs" / f"{name}.log").exists()

@@ -1,0 +1,41 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from shared.config import ConfigError, dump, load
+
+
+def test_defaults_round_trip_through_toml(tmp_path: Path) -> None:
+    cfg = load(None, {"actor.rate_hz": 50.0, "env.options": {"deterministic": "true"}})
+    path = tmp_path / "c.toml"
+    path.write_text(dump(cfg))
+    again = load(path)
+    assert again == cfg
+    assert again.actor.rate_hz == 50.0
+
+
+@pytest.mark.parametrize("text, key, words", [
+    ("[actor]\nrate_hz = -1\n", "actor.rate_hz", "greater than 0"),
+    ("[actor]\nratehz = 1\n", "actor.ratehz", "unknown key"),
+    ("[learner]\nagent = 'nope'\n", "learner.agent", "rmax"),
+    ("[bus]\nconnect = ['127.0.0.1:7447']\n", "bus.connect", "tcp/127.0.0.1:7447"),
+    ("[run]\nname = 'a/b'\n", "run.name", "letters"),
+    ("[env]\nmax_steps = 'many'\n", "env.max_steps", "integer"),
+])
+def test_errors_name_the_key(tmp_path: Path, text: str, key: str, words: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load(path)
+    assert key in str(err.value) and words in str(err.value)
+
+
+def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        load(tmp_path / "none.toml")
+    bad = tmp_path / "x.toml"
+    bad.write_text("[actor\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load(bad)

@@ -1,0 +1,39 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+from services.actor.experience_log import ExperienceLog
+
+
+def rec(i: int) -> dict:
+    return {"seq": i, "episode": 0, "step": i, "s": [float(i)], "a": i % 3, "r": -1.0,
+            "s2": [float(i + 1)], "terminal": False, "truncated": False}
+
+
+def test_range_from_memory_and_from_disk(tmp_path: Path) -> None:
+    log = ExperienceLog(tmp_path / "x.log", memory=100)
+    for i in range(250):
+        log.append(rec(i))
+    assert log.next_seq == 250
+    assert [r["seq"] for r in log.range(240, 245)] == list(range(240, 246))
+    old = log.range(3, 7)  # no longer in memory: read back from the file
+    assert [r["seq"] for r in old] == [3, 4, 5, 6, 7]
+    assert old[0]["s"] == [3.0]
+    assert log.range(248, 10**9) == [rec(248), rec(249)]
+    assert log.range(300, 400) == []
+    log.close()
+
+
+def test_reopen_continues_and_drops_a_torn_tail(tmp_path: Path) -> None:
+    path = tmp_path / "x.log"
+    log = ExperienceLog(path)
+    for i in range(10):
+        log.append(rec(i))
+    log.close()
+    with path.open("ab") as fh:
+        fh.write(b"\x40\x00\x00\x00partial")  # a record cut short by a crash
+    again = ExperienceLog(path)
+    assert again.next_seq == 10
+    again.append(rec(10))
+    assert [r["seq"] for r in again.range(0, 10)] == list(range(11))
+    again.close()
