@@ -1,0 +1,120 @@
+"""Forest snapshot: round trip, validation, shared inference equals the in-memory model."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from services.env.taxi import Taxi
+from services.learner.texplore import TexploreModel
+from shared.snapshots.forest import ForestSnapshot, seed_sampler
+from shared.transition import Transition
+
+
+@pytest.fixture(scope="module")
+def model() -> TexploreModel:
+    env = Taxi(seed=5)
+    s, _ = env.reset()
+    rng = np.random.default_rng(5)
+    m = TexploreModel(env.spec, seed=1)
+    for _ in range(800):
+        a = int(rng.integers(6))
+        s2, r, term, _, _ = env.step(a)
+        m.add(Transition(s, a, r, s2, term))
+        s = s2 if not term else env.reset()[0]
+    return m
+
+
+def _queries(n: int = 150) -> list[tuple[list[int], int]]:
+    rng = np.random.default_rng(0)
+    return [([int(rng.integers(5)), int(rng.integers(5)), int(rng.integers(5)),
+              int(rng.integers(4))], int(rng.integers(6))) for _ in range(n)]
+
+
+def test_round_trip(model: TexploreModel) -> None:
+    snap = model.snapshot()
+    back = ForestSnapshot.from_dict(snap.to_dict())
+    for k, v in snap.to_dict().items():
+        assert np.array_equal(np.asarray(v), np.asarray(back.to_dict()[k])), k
+    for s, a in _queries(20):
+        assert back.predict(s, a).reward == snap.predict(s, a).reward
+
+
+def test_snapshot_inference_equals_the_model(model: TexploreModel) -> None:
+    snap = model.snapshot()
+    for s, a in _queries():
+        want, got = model.predict(s, a), snap.predict(s, a)
+        for f in range(4):
+            assert np.allclose(want.values[f], got.values[f])
+            assert np.allclose(want.probs[f], got.probs[f])
+        assert math.isclose(want.reward, got.reward, abs_tol=1e-12)
+        assert math.isclose(want.term_prob, got.term_prob, abs_tol=1e-12)
+        assert math.isclose(want.disagreement, got.disagreement, abs_tol=1e-12)
+        assert math.isclose(want.confidence, got.confidence, abs_tol=1e-12)
+
+
+def test_sampler_follows_the_predicted_distribution(model: TexploreModel) -> None:
+    snap = model.snapshot()
+    seed_sampler(3)
+    s, a = [2, 2, 4, 1], 0
+    pred = snap.predict(s, a)
+    n = 4000
+    rows = np.array([snap.sample(s, a)[0][0] for _ in range(n)])
+    for v, p in zip(pred.values[0], pred.probs[0], strict=True):
+        assert abs((rows == v).mean() - p) < 4 * math.sqrt(p * (1 - p) / n) + 1e-9
+    _, r, _ = snap.sample(s, a)
+    assert r == pred.reward
+
+
+def test_novelty_is_the_nearest_scaled_l1_distance(model: TexploreModel) -> None:
+    snap = model.snapshot()
+    spans = snap.highs - snap.lows
+    for s, a in _queries(30):
+        rows = snap.visit_states[snap.visit_start[a]:snap.visit_start[a + 1]]
+        want = (np.abs(rows - np.array(s)) / spans).sum(axis=1).min() if len(rows) else 4.0
+        assert math.isclose(snap.novelty(s, a), want, abs_tol=1e-12)
+
+
+def test_empty_model_snapshot() -> None:
+    snap = TexploreModel(Taxi().spec).snapshot()
+    back = ForestSnapshot.from_dict(snap.to_dict())
+    pred = back.predict([0, 0, 0, 1], 2)
+    assert pred.reward == -0.001 and pred.term_prob == 0.0
+    assert [v.tolist() for v in pred.values] == [[0.0], [0.0], [0.0], [1.0]]
+
+
+def _broken(d: dict, key: str, value) -> dict:
+    out = dict(d)
+    out[key] = value
+    return out
+
+
+def test_from_dict_rejects_bad_data(model: TexploreModel) -> None:
+    d = model.snapshot().to_dict()
+    internal = int(np.nonzero(d["node_leaf"] < 0)[0][0])
+    back = d["node_true"].copy()
+    back[internal] = internal  # a cycle
+    probs = d["leaf_probs"] * 0.5
+    neg = d["leaf_probs"].copy()
+    neg[0] = -0.1
+    feat = d["node_feature"].copy()
+    feat[internal] = 99
+    cases = {
+        "lacks": {k: v for k, v in d.items() if k != "leaf_probs"},
+        "tree_root": _broken(d, "tree_root", d["tree_root"][:, :2]),
+        "preorder": _broken(d, "node_true", back),
+        "sum to 1": _broken(d, "leaf_probs", probs),
+        "[0, 1]": _broken(d, "leaf_probs", neg),
+        "node_feature": _broken(d, "node_feature", feat),
+        "dtype": _broken(d, "node_true", d["node_true"].astype(np.float64)),
+        "integer": _broken(d, "dim", True),
+        "visit_start": _broken(d, "visit_start", d["visit_start"][:-1]),
+        "finite": _broken(d, "leaf_values", np.full_like(d["leaf_values"], np.nan)),
+        "shape": _broken(d, "node_kind", d["node_kind"][:-1]),
+    }
+    for reason, bad in cases.items():
+        with pytest.raises(ValueError, match=re.escape(reason)):
+            ForestSnapshot.from_dict(bad)

@@ -1,0 +1,142 @@
+"""UCT: convergence to value iteration on a tiny exact model, count capping, path updates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.learner.texplore import TexploreModel
+from services.planner.uct import UCTPlanner, choose_action
+from shared.description import EnvSpec, FeatureSpec
+from shared.transition import Transition
+
+GAMMA = 0.9
+
+# Chain 0..3. Action 0: left (x - 1, floor 0), reward 0; at x = 0 it ends the task with +2.
+# Action 1: right with 0.8 (else stay), reward 0; at x = 3 it stays and earns +1.
+SPEC = EnvSpec(name="chain", num_actions=2, features=(FeatureSpec(name="x", min=0, max=3),),
+               reward_min=0.0, reward_max=2.0, stochastic=True, episodic=True)
+
+
+def _exact_model() -> TexploreModel:
+    model = TexploreModel(SPEC, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    data = []
+    for x in range(4):
+        s = np.array([float(x)])
+        if x == 0:
+            data += [Transition(s, 0, 2.0, s, True)] * 10
+        else:
+            data += [Transition(s, 0, 0.0, s - 1, False)] * 10
+        if x == 3:
+            data += [Transition(s, 1, 1.0, s, False)] * 10
+        else:
+            data += [Transition(s, 1, 0.0, s + 1, False)] * 8
+            data += [Transition(s, 1, 0.0, s, False)] * 2
+    order = np.random.default_rng(0).permutation(len(data))
+    model.add_batch([data[i] for i in order])
+    return model
+
+
+def _true_mdp() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """R[s, a], T[s, a] (termination), P[s, a, s']."""
+    r = np.zeros((4, 2))
+    t = np.zeros((4, 2))
+    p = np.zeros((4, 2, 4))
+    for x in range(4):
+        if x == 0:
+            r[x, 0], t[x, 0] = 2.0, 1.0
+            p[x, 0, 0] = 1.0
+        else:
+            p[x, 0, x - 1] = 1.0
+        if x == 3:
+            r[x, 1] = 1.0
+            p[x, 1, 3] = 1.0
+        else:
+            p[x, 1, x + 1], p[x, 1, x] = 0.8, 0.2
+    return r, t, p
+
+
+def _value_iteration(r, t, p, gamma) -> np.ndarray:
+    q = np.zeros_like(r)
+    for _ in range(2000):
+        v = q.max(axis=1)
+        q_new = r + gamma * (1 - t) * (p @ v)
+        if np.abs(q_new - q).max() < 1e-10:
+            break
+        q = q_new
+    return q
+
+
+def test_exact_model_is_exact() -> None:
+    model = _exact_model()
+    r, t, p = _true_mdp()
+    for x in range(4):
+        for a in range(2):
+            pred = model.predict([x], a)
+            assert pred.reward == pytest.approx(r[x, a])
+            assert pred.term_prob == pytest.approx(t[x, a])
+            got = np.zeros(4)
+            got[pred.values[0].astype(int)] = pred.probs[0]
+            assert got == pytest.approx(p[x, a])
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.1])
+def test_uct_converges_to_value_iteration(lam: float) -> None:
+    q_star = _value_iteration(*_true_mdp(), GAMMA)
+    planner = UCTPlanner(SPEC, gamma=GAMMA, lam=lam, max_depth=60, seed=1)
+    planner.set_model(_exact_model().snapshot(), 1)
+    for x in range(4):
+        planner.plan([x], max_rollouts=6000)
+    for x in range(4):
+        q = planner.q_values([x])
+        assert int(np.argmax(q)) == int(np.argmax(q_star[x])), (x, q, q_star[x])
+        if lam == 0.0:
+            assert q == pytest.approx(q_star[x], rel=0.05, abs=0.1)
+
+
+def test_counts_are_capped_on_model_change() -> None:
+    planner = UCTPlanner(SPEC, gamma=GAMMA, max_depth=20, seed=0)
+    model = _exact_model()
+    planner.set_model(model.snapshot(), 1)
+    planner.plan([1], max_rollouts=500)
+    nsa, ns = planner.counts([1])
+    assert nsa.max() > 10 and ns > 20
+    planner.set_model(model.snapshot(), 1)  # same version: nothing changes
+    assert planner.counts([1])[1] == ns
+    q_before = planner.q_values([1])
+    planner.set_model(model.snapshot(), 2)
+    nsa2, ns2 = planner.counts([1])
+    assert nsa2.max() <= 10 and ns2 <= 10 * SPEC.num_actions
+    assert np.array_equal(nsa2, np.minimum(nsa, 10))
+    assert np.array_equal(planner.q_values([1]), q_before)  # values persist
+
+
+def test_a_repeated_state_is_updated_once_per_rollout() -> None:
+    # With no data the model predicts a self-transition: every rollout stays in one state.
+    planner = UCTPlanner(SPEC, gamma=GAMMA, max_depth=50, seed=0)
+    planner.set_model(TexploreModel(SPEC).snapshot(), 0)
+    for k in range(1, 4):
+        assert planner.plan([2], max_rollouts=1) == 1
+        nsa, ns = planner.counts([2])
+        assert nsa.sum() == SPEC.num_actions + k  # counts start at 1
+        assert ns == 1 + k
+    assert planner.num_states == 1
+    assert planner.simulated_steps == 3 * 50
+    assert planner.rollouts_from([2]) == 3
+
+
+def test_deadline_planning() -> None:
+    import time
+
+    planner = UCTPlanner(SPEC, gamma=GAMMA, max_depth=30, seed=0)
+    planner.set_model(_exact_model(), None)
+    n = planner.plan([0], deadline_s=time.perf_counter() + 0.05)
+    assert n > 0 and planner.rollouts_from([0]) == n
+
+
+def test_choose_action() -> None:
+    rng = np.random.default_rng(0)
+    q = np.array([0.0, 2.0, 1.0])
+    assert all(choose_action(q, rng) == 1 for _ in range(50))
+    picks = np.bincount([choose_action(q, rng, epsilon=1.0) for _ in range(3000)], minlength=3)
+    assert picks.min() > 850
