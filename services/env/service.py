@@ -170,6 +170,7 @@ class EnvService:
             state, _ = self.env.reset(seed=cfg.seed * 1_000_003 + episode)
             obs = self._publish(state, episode, 0, 0.0, False, False, None)
             ret, step, started = 0.0, 0, time.monotonic()
+            last_sent = started
             next_tick = time.monotonic() + period
             while not self.rt.stop.is_set():
                 if cfg.mode == "lockstep":
@@ -178,7 +179,12 @@ class EnvService:
                     act = self._free_action(period, next_tick)
                     next_tick += period
                     if act is None:
-                        continue  # nothing to apply before the first action arrives
+                        # Nothing to apply before the first action; repeat the observation
+                        # so an actor that started after us sees it.
+                        if time.monotonic() - last_sent > min(self.cfg.lockstep_timeout_s, 0.2):
+                            self._obs_pub.put(obs)
+                            last_sent = time.monotonic()
+                        continue
                 if act is None:
                     break
                 state, reward, terminated, env_truncated, _ = self.env.step(act.action)
