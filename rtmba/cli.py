@@ -184,7 +184,8 @@ def run_service(args: argparse.Namespace) -> int:
     elif args.command == "planner":
         from services.planner.service import serve as serve_planner
 
-        serve_planner(cfg.planner, cfg.actor.env_id, run, bus, run_dir, 1.0 / cfg.actor.rate_hz)
+        serve_planner(cfg.planner, cfg.actor.env_id, run, bus, run_dir, 1.0 / cfg.actor.rate_hz,
+                      cfg.actor.rollouts)
     return 0
 
 

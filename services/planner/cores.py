@@ -96,11 +96,12 @@ class ValueIterationCore:
         return None
 
 
-def make_core(spec: EnvSpec, cfg: PlannerConfig) -> PlannerCore:
+def make_core(spec: EnvSpec, cfg: PlannerConfig,
+              budget_rollouts: int | None = None) -> PlannerCore:
     if cfg.algorithm == "value_iteration":
         return ValueIterationCore(spec, cfg)
     if cfg.algorithm == "uct":
         from services.planner.uct_core import UCTCore
 
-        return UCTCore(spec, cfg)
+        return UCTCore(spec, cfg, budget_rollouts)
     raise ValueError(f"planner.algorithm: unknown planner {cfg.algorithm!r}")

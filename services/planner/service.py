@@ -17,8 +17,10 @@ from shared.validation import observation_check
 
 class PlannerService:
     def __init__(self, cfg: PlannerConfig, env_id: str, run: str, bus: BusConfig,
-                 run_dir: str | None, period_s: float) -> None:
+                 run_dir: str | None, period_s: float,
+                 budget_rollouts: int | None = None) -> None:
         self.cfg = cfg
+        self.budget_rollouts = budget_rollouts
         self.env_id = env_id
         self.run_name = run
         self.period_s = period_s
@@ -39,7 +41,7 @@ class PlannerService:
         if spec is None:
             return False
         self.spec = spec
-        self.core = make_core(spec, self.cfg)
+        self.core = make_core(spec, self.cfg, self.budget_rollouts)
         keys = self.rt.bus.keys
         self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
                                                 drop_when_congested=False)
@@ -75,7 +77,8 @@ class PlannerService:
     def run(self) -> None:
         first_policy_logged = False
         while not self.rt.stop.is_set():
-            self._wake.wait(self.period_s)
+            if not getattr(self.core, "busy", False):
+                self._wake.wait(self.period_s)
             self._wake.clear()
             with self._lock:
                 snap, self._model = self._model, None
@@ -120,8 +123,8 @@ class PlannerService:
 
 
 def serve(cfg: PlannerConfig, env_id: str, run: str, bus: BusConfig, run_dir: str | None,
-          period_s: float) -> None:
-    service = PlannerService(cfg, env_id, run, bus, run_dir, period_s)
+          period_s: float, budget_rollouts: int | None = None) -> None:
+    service = PlannerService(cfg, env_id, run, bus, run_dir, period_s, budget_rollouts)
     try:
         if service.start():
             service.run()

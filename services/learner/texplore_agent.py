@@ -1,0 +1,52 @@
+"""TEXPLORE's model learner behind the learner service's interface."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from shared.config import LearnerConfig
+from shared.description import EnvSpec
+from shared.transition import Transition
+
+# learner.options keys and their types; anything else is refused by name.
+OPTIONS: dict[str, type] = {"n_trees": int, "skip_prob": float, "bag_prob": float,
+                            "relative": bool, "history": int}
+
+
+def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in OPTIONS:
+            raise ValueError(f"learner.options.{key}: unknown option for texplore "
+                             f"(allowed: {', '.join(sorted(OPTIONS))})")
+        kind = OPTIONS[key]
+        if kind is bool and isinstance(value, str):
+            value = value.strip().lower() in {"1", "true", "yes", "on"}
+        try:
+            out[key] = kind(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"learner.options.{key}: {value!r} is not a {kind.__name__}") from None
+    if "n_trees" in out and out["n_trees"] < 1:
+        raise ValueError("learner.options.n_trees: must be at least 1")
+    for key in ("skip_prob", "bag_prob"):
+        if key in out and not 0.0 <= out[key] <= 1.0:
+            raise ValueError(f"learner.options.{key}: must be in [0, 1]")
+    return out
+
+
+class TexploreAgent:
+    name = "texplore"
+
+    def __init__(self, spec: EnvSpec, cfg: LearnerConfig) -> None:
+        from services.learner.texplore import TexploreModel
+
+        self.model = TexploreModel(spec, seed=cfg.seed, **parse_options(cfg.options))
+
+    def absorb(self, batch: list[Transition]) -> bool:
+        if not batch:
+            return False
+        self.model.add_batch(batch)
+        return True
+
+    def snapshot(self) -> dict[str, Any]:
+        return self.model.snapshot().to_dict()

@@ -1,0 +1,48 @@
+"""TEXPLORE through the whole system, in both timing modes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.integration.conftest import Processes, read_episodes, read_json, rtmba_cmd
+
+
+def _run(processes: Processes, tmp_path: Path, *timing: str) -> dict:
+    run_dir = tmp_path / "run"
+    log = tmp_path / "supervisor.log"
+    proc = processes.start(
+        rtmba_cmd("run", "--env", "taxi", "--agent", "texplore", "--episodes", "2",
+                  "--max-steps", "60", "--seed", "1", "--run-dir", str(run_dir),
+                  "--timeout", "150", "--quiet", *timing),
+        log=log,
+    )
+    assert proc.wait(timeout=180) == 0, log.read_text()[-3000:]
+    rows = read_episodes(run_dir)
+    assert len(rows) == 2
+    metrics = read_json(run_dir / "metrics.json")
+    steps = sum(int(r["steps"]) for r in rows)
+    assert metrics["experiences"]["sent"] == steps == metrics["experiences"]["learned"]
+    assert metrics["learner"]["model_versions"] > 1
+    metrics["steps"] = steps
+    return metrics
+
+
+def test_texplore_budgeted(processes: Processes, tmp_path: Path) -> None:
+    metrics = _run(processes, tmp_path, "--rollouts", "50")
+    # Budgeted: the learner absorbed each experience before the next action.
+    assert metrics["learner"]["model_versions"] >= metrics["steps"]
+    # Every action waited for 50 rollouts from its own state on the newest model.
+    assert metrics["planner"]["updates"] >= 50 * metrics["actor"]["ticks"]
+    assert metrics["actor"].get("budget_timeouts", 0) == 0
+    assert metrics["actor"]["fallback_actions"] == 0
+
+
+def test_texplore_real_time(processes: Processes, tmp_path: Path) -> None:
+    metrics = _run(processes, tmp_path, "--rate", "20")
+    actor = metrics["actor"]
+    assert actor["deadline_misses"] <= 2, actor
+    # Real time: updates are batches of whatever arrived, never one behind the other.
+    assert metrics["learner"]["updates"] <= metrics["steps"], metrics["learner"]
+    # The planner planned between ticks; most actions came from its values.
+    assert metrics["planner"]["updates"] > 10 * actor["actions"], metrics["planner"]
+    assert actor["fallback_actions"] < 0.2 * actor["actions"], actor
