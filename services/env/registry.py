@@ -102,7 +102,15 @@ def _lookup(name: str) -> tuple[Factory, dict[str, Option]]:
 
 
 def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Environment:
-    """Build env ``name`` with ``options`` parsed per the env's option table."""
+    """Build env ``name`` with ``options`` parsed per the env's option table.
+
+    ``package.module:factory`` names a user's env (see services/env/plugins.py) and
+    ``gym:<ID>`` a gymnasium one.
+    """
+    if ":" in name:
+        from services.env.plugins import load_user_env
+
+        return load_user_env(name, options or {}, seed)
     factory, table = _lookup(name)
     parsed: dict[str, Any] = {}
     for raw_key, value in (options or {}).items():
