@@ -78,6 +78,7 @@ class Bus:
         self.name = name
         self._ratelog = RateLimitedLog(logging.getLogger(f"rtmba.{name}"))
         self._handles: list[Any] = []
+        self._subscribers: list[Any] = []
         self._lock = threading.Lock()
 
     # -- outgoing ---------------------------------------------------------------------
@@ -122,6 +123,7 @@ class Bus:
 
         sub = self.session.declare_subscriber(key, on_sample)
         self._handles.append(sub)
+        self._subscribers.append(sub)
 
     def queryable(self, key: str, handler: Callable[[dict[str, str]], list[Message]]) -> None:
         """``handler(parameters)`` returns the messages to reply with."""
@@ -160,6 +162,16 @@ class Bus:
     def liveliness(self, service: str, service_id: str) -> None:
         token = self.session.liveliness().declare_token(self.keys.health(service, service_id))
         self._handles.append(token)
+
+    def undeclare_subscribers(self) -> None:
+        for sub in self._subscribers:
+            try:
+                sub.undeclare()
+            except Exception:  # noqa: BLE001 - closing is best effort
+                pass
+            if sub in self._handles:
+                self._handles.remove(sub)
+        self._subscribers.clear()
 
     def close(self) -> None:
         for h in reversed(self._handles):

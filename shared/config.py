@@ -102,6 +102,9 @@ class ActorConfig(Section):
     spin_us: float = Field(default=200.0, ge=0, le=10_000, description="final busy-wait")
     cpu: int | None = Field(default=None, ge=0, description="pin the actor to this CPU")
     nice: int = Field(default=-5, ge=-20, le=19, description="priority, where allowed")
+    realtime_priority: int | None = Field(
+        default=50, ge=1, le=99,
+        description="SCHED_FIFO priority for the actor's threads where allowed; none = off")
 
     @field_validator("id", "env_id")
     @classmethod

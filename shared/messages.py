@@ -136,6 +136,7 @@ class Experience(Message):
     terminal: bool
     truncated: bool = False
     seed: bool = False
+    model_version: int = Field(default=-1, description="model the action came from (-1: none)")
 
     @model_validator(mode="after")
     def _same_length(self) -> Experience:

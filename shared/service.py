@@ -107,7 +107,10 @@ class ServiceRuntime:
 
     def close(self) -> None:
         self.stop.event.set()
+        self._reporter.join(timeout=2.0)
         try:
+            # Stop the inputs first so the final figures are the final ones.
+            self.bus.undeclare_subscribers()
             self.report()
         finally:
             self.bus.close()

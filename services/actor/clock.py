@@ -51,9 +51,28 @@ def sleep_until(deadline: float, spin_s: float = 0.0) -> None:
         pass
 
 
-def apply_priority(nice: int, cpu: int | None) -> list[str]:
-    """Raise priority and pin to a CPU where the OS allows; returns what was done."""
+def _all_threads() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
+def apply_priority(nice: int, cpu: int | None, realtime: int | None = None) -> list[str]:
+    """Raise priority and pin to a CPU where the OS allows; returns what was done.
+
+    Called before the bus is opened, so threads created later (zenoh's) inherit the
+    policy: a callback thread holding the GIL then cannot be preempted by ordinary
+    load while the tick thread waits for it.
+    """
     done = []
+    if realtime is not None:
+        try:
+            for tid in _all_threads():
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(realtime))
+            done.append(f"SCHED_FIFO {realtime}")
+        except (OSError, AttributeError) as exc:
+            done.append(f"SCHED_FIFO refused ({getattr(exc, 'strerror', exc)})")
     if nice < 0:
         try:
             os.setpriority(os.PRIO_PROCESS, 0, nice)

@@ -33,7 +33,9 @@ class ActorLoop:
     def __init__(self, cfg: ActorConfig, run: str, num_actions: int, log: ExperienceLog,
                  metrics: Metrics, publish_action: Callable[[Action], None],
                  publish_experience: Callable[[dict[str, Any]], None],
-                 stop: threading.Event) -> None:
+                 stop: threading.Event,
+                 remember: Callable[[Observation], None] | None = None,
+                 last_seen: Observation | None = None) -> None:
         self.cfg = cfg
         self.run = run
         self.num_actions = num_actions
@@ -46,7 +48,10 @@ class ActorLoop:
         self.table = PolicyTable()
         self._cond = threading.Condition()
         self._newest: Observation | None = None
-        self._prev: Observation | None = None
+        # The last observation before a restart, so the transition that spans the
+        # restart still becomes an experience.
+        self._prev: Observation | None = last_seen
+        self._remember = remember
         self._arrivals = 0
         self._answered_arrival = 0
         self._last_answer: Action | None = None
@@ -65,6 +70,8 @@ class ActorLoop:
             else:
                 self._record_experience(obs)
                 self._prev = obs
+                if self._remember is not None:
+                    self._remember(obs)
             self._newest = obs
             self._arrivals += 1
             self._cond.notify_all()
@@ -75,10 +82,12 @@ class ActorLoop:
                 or obs.step != prev.step + 1 or prev.terminated or prev.truncated):
             return
         seq = self.log.next_seq
+        answer = self._last_answer
         record = {
             "seq": seq, "episode": obs.episode, "step": prev.step, "s": prev.state,
             "a": obs.last_action, "r": obs.reward, "s2": obs.state,
             "terminal": obs.terminated, "truncated": obs.truncated,
+            "model_version": answer.model_version if answer and answer.seq == prev.seq else -1,
         }
         self.log.append(record)
         self.publish_experience(record)

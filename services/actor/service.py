@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import gc
+import os
 import time
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -11,6 +13,8 @@ import zenoh
 from services.actor.clock import apply_priority
 from services.actor.experience_log import ExperienceLog
 from services.actor.loop import ActorLoop
+from shared.bus import Rejected, parse_message
+from shared.codec import encode
 from shared.config import ActorConfig, BusConfig
 from shared.description import EnvSpec
 from shared.messages import Description, Experience, ExperienceBatch, Observation, Policy
@@ -29,10 +33,26 @@ def fetch_description(rt: ServiceRuntime, env_id: str, timeout_s: float = 60.0) 
     return None
 
 
+def _remember(path: Path, obs: Observation) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(encode(obs.model_dump()))
+    os.replace(tmp, path)
+
+
+def _recall(path: Path, run: str) -> Observation | None:
+    if not path.exists():
+        return None
+    try:
+        return parse_message(path.read_bytes(), Observation, run)
+    except Rejected:
+        return None
+
+
 def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> None:
+    priority = apply_priority(cfg.nice, cfg.cpu, cfg.realtime_priority)
     rt = ServiceRuntime("actor", cfg.id, run, bus, run_dir)
     try:
-        rt.log.info("priority: %s", ", ".join(apply_priority(cfg.nice, cfg.cpu)) or "default")
+        rt.log.info("priority: %s", ", ".join(priority) or "default")
         spec = fetch_description(rt, cfg.env_id)
         if spec is None:
             if not rt.stop.is_set():
@@ -50,8 +70,11 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
         def publish_experience(record: dict[str, Any]) -> None:
             exp_pub.put(Experience(run=run, actor_id=cfg.id, **record))
 
+        last_path = state_dir / "last_observation.msgpack" if state_dir else None
         loop = ActorLoop(cfg, run, spec.num_actions, log, rt.metrics, action_pub.put,
-                         publish_experience, rt.stop.event)
+                         publish_experience, rt.stop.event,
+                         remember=(lambda o: _remember(last_path, o)) if last_path else None,
+                         last_seen=_recall(last_path, run) if last_path else None)
         rt.bus.subscribe(keys.env_observation(cfg.env_id), Observation, loop.on_observation,
                          check=observation_check(spec))
         rt.bus.subscribe(keys.any("policy"), Policy, loop.on_policy, check=policy_check(spec))
