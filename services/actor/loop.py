@@ -55,44 +55,52 @@ class ActorLoop:
         self._arrivals = 0
         self._answered_arrival = 0
         self._last_answer: Action | None = None
+        self._next_seq = log.next_seq
+        self._io_lock = threading.Lock()
         self.last_experience_seq = log.next_seq - 1
 
     # -- inputs (bus threads) ----------------------------------------------------------
 
     def on_observation(self, obs: Observation) -> None:
+        record = None
         with self._cond:
             newest = self._newest
             if newest is not None and obs.seq < newest.seq:
                 self.metrics.inc("rejected.out_of_order")
                 return
-            if newest is not None and obs.seq == newest.seq:
-                self.metrics.inc("duplicate_observations")  # a lockstep re-publication
-            else:
-                self._record_experience(obs)
+            fresh = newest is None or obs.seq != newest.seq
+            if fresh:
+                record = self._make_experience(obs)
                 self._prev = obs
-                if self._remember is not None:
-                    self._remember(obs)
+            else:
+                self.metrics.inc("duplicate_observations")  # a lockstep re-publication
             self._newest = obs
             self._arrivals += 1
             self._cond.notify_all()
+        # Disk and bus work happen outside the lock the tick thread takes.
+        with self._io_lock:
+            if record is not None:
+                self.log.append(record)
+                self.publish_experience(record)
+                self.metrics.inc("experiences_sent")
+            if fresh and self._remember is not None:
+                self._remember(obs)
 
-    def _record_experience(self, obs: Observation) -> None:
+    def _make_experience(self, obs: Observation) -> dict[str, Any] | None:
         prev = self._prev
         if (prev is None or obs.last_action is None or obs.episode != prev.episode
                 or obs.step != prev.step + 1 or prev.terminated or prev.truncated):
-            return
-        seq = self.log.next_seq
+            return None
+        seq = self._next_seq
+        self._next_seq += 1
         answer = self._last_answer
-        record = {
+        self.last_experience_seq = seq
+        return {
             "seq": seq, "episode": obs.episode, "step": prev.step, "s": prev.state,
             "a": obs.last_action, "r": obs.reward, "s2": obs.state,
             "terminal": obs.terminated, "truncated": obs.truncated,
             "model_version": answer.model_version if answer and answer.seq == prev.seq else -1,
         }
-        self.log.append(record)
-        self.publish_experience(record)
-        self.last_experience_seq = seq
-        self.metrics.inc("experiences_sent")
 
     def on_policy(self, msg: Policy) -> None:
         # Merging swaps whole dicts or sets single keys (atomic under the GIL), so the
@@ -164,7 +172,9 @@ class ActorLoop:
                 skipped = int(late // period)
                 self.metrics.inc("deadline_misses", skipped)
                 tick += skipped
+            wait_start = time.monotonic()
             with self._cond:
+                self.metrics.observe("lock_wait_ms", (time.monotonic() - wait_start) * 1e3)
                 pending = self._pending()
                 if pending is not None:
                     obs, arrival = pending
