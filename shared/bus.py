@@ -47,12 +47,14 @@ def parse_message(
         raise Rejected(exc.reason, exc.detail) from None
     if not isinstance(data, dict):
         raise Rejected("wrong_kind", f"payload is a {type(data).__name__}, not a map")
-    if data.get("v") != SCHEMA_VERSION:
-        raise Rejected("wrong_schema_version", f"v={data.get('v')!r}, expected {SCHEMA_VERSION}")
-    if data.get("kind") != msg_type.KIND:
-        raise Rejected("wrong_kind", f"kind={data.get('kind')!r}, expected {msg_type.KIND!r}")
-    if data.get("run") != run:
-        raise Rejected("wrong_run", f"run={data.get('run')!r}, this is run {run!r}")
+    # Type first, then value: a field may hold anything, even an array.
+    v, kind, msg_run = data.get("v"), data.get("kind"), data.get("run")
+    if type(v) is not int or v != SCHEMA_VERSION:
+        raise Rejected("wrong_schema_version", f"v={_short(v)}, expected {SCHEMA_VERSION}")
+    if not isinstance(kind, str) or kind != msg_type.KIND:
+        raise Rejected("wrong_kind", f"kind={_short(kind)}, expected {msg_type.KIND!r}")
+    if not isinstance(msg_run, str) or msg_run != run:
+        raise Rejected("wrong_run", f"run={_short(msg_run)}, this is run {run!r}")
     try:
         msg = msg_type.model_validate(data)
     except ValidationError as exc:
@@ -65,6 +67,11 @@ def parse_message(
             reason, _, detail = problem.partition(":")
             raise Rejected(reason.strip(), detail.strip() or problem)
     return msg
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 class Bus:

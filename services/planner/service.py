@@ -6,6 +6,7 @@ import threading
 import time
 
 import numpy as np
+import psutil
 
 from services.actor.service import fetch_description
 from services.planner.cores import make_core
@@ -118,8 +119,11 @@ class PlannerService:
             self.rt.metrics.inc("policies_published")
             if not first_policy_logged:
                 first_policy_logged = True
-                self.rt.log.info("first policy published (model version %d)",
-                                 self.model_version)
+                # From the process's birth (imports included) to serving a policy.
+                since_start = time.time() - psutil.Process().create_time()
+                self.rt.metrics.set("first_policy_s", round(since_start, 3))
+                self.rt.log.info("first policy published %.2f s after start (model version %d)",
+                                 since_start, self.model_version)
 
 
 def serve(cfg: PlannerConfig, env_id: str, run: str, bus: BusConfig, run_dir: str | None,
