@@ -58,7 +58,8 @@ def main() -> int:
         rejected = {k.split(":", 1)[1]: v for k, v in outcomes.items() if k.startswith("rejected")}
         report[name] = {
             "tried": args.per_target, "accepted": outcomes["accepted"],
-            "rejected": sum(rejected.values()), "rejected_by_reason": dict(sorted(rejected.items())),
+            "rejected": sum(rejected.values()),
+            "rejected_by_reason": dict(sorted(rejected.items())),
             "unencodable": outcomes["unencodable"], "crashes": outcomes["crash"],
         }
         if crashes:
