@@ -11,7 +11,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.env.base import Environment
+from services.env.cartpole import CartPole
+from services.env.carvel import CarVelocity
+from services.env.fourrooms import FourRooms
+from services.env.fuelworld import FuelWorld
+from services.env.lightworld import LightWorld
+from services.env.mountaincar import MountainCar
+from services.env.puddleworld import PuddleWorld
 from services.env.taxi import Taxi
+from services.env.tworooms import TwoRooms
 
 _TRUE = frozenset({"true", "1", "yes", "on"})
 _FALSE = frozenset({"false", "0", "no", "off"})
@@ -74,6 +82,49 @@ def _make_taxi(opts: dict[str, Any], seed: int | None) -> Environment:
                 seed=seed)
 
 
+def _stochastic(opts: dict[str, Any]) -> bool:
+    return not opts.get("deterministic", False)
+
+
+def _make_fuelworld(opts: dict[str, Any], seed: int | None) -> Environment:
+    return FuelWorld(stochastic=_stochastic(opts), highvar=opts.get("highvar", False),
+                     seed=seed)
+
+
+def _make_mountaincar(opts: dict[str, Any], seed: int | None) -> Environment:
+    return MountainCar(stochastic=_stochastic(opts), delay=opts.get("delay", 0), seed=seed)
+
+
+def _make_cartpole(opts: dict[str, Any], seed: int | None) -> Environment:
+    return CartPole(stochastic=_stochastic(opts), seed=seed)
+
+
+def _make_carvel(opts: dict[str, Any], seed: int | None) -> Environment:
+    # The car simulation has no noise: ``deterministic`` is accepted for uniformity only.
+    return CarVelocity(random_targets=opts.get("random_targets", True),
+                       lag=opts.get("lag", False), seed=seed)
+
+
+def _make_lightworld(opts: dict[str, Any], seed: int | None) -> Environment:
+    return LightWorld(stochastic=_stochastic(opts), seed=seed)
+
+
+def _make_tworooms(opts: dict[str, Any], seed: int | None) -> Environment:
+    return TwoRooms(stochastic=_stochastic(opts), delay=opts.get("delay", 0), seed=seed)
+
+
+def _make_fourrooms(opts: dict[str, Any], seed: int | None) -> Environment:
+    return FourRooms(stochastic=_stochastic(opts), seed=seed)
+
+
+def _make_puddleworld(opts: dict[str, Any], seed: int | None) -> Environment:
+    return PuddleWorld(stochastic=_stochastic(opts), seed=seed)
+
+
+def _deterministic(what: str) -> Option:
+    return Option(bool, f"no noise: {what}")
+
+
 _REGISTRY: dict[str, tuple[Factory, dict[str, Option]]] = {
     "taxi": (
         _make_taxi,
@@ -83,6 +134,57 @@ _REGISTRY: dict[str, tuple[Factory, dict[str, Option]]] = {
             "fickle": Option(bool, "the passenger may change destination after pickup "
                                    "(default: on when stochastic)"),
         },
+    ),
+    "fuelworld": (
+        _make_fuelworld,
+        {
+            "deterministic": _deterministic("moves always go in the intended direction"),
+            "highvar": Option(bool, "high-variance refuel prices: -10 - 5 (col mod 5) on "
+                                    "row 20, -13 - 5 (col mod 5) on row 0"),
+        },
+    ),
+    "mountaincar": (
+        _make_mountaincar,
+        {
+            "deterministic": _deterministic("the push is exactly -1, 0 or +1"),
+            "delay": Option(int, "the agent observes the state from this many steps ago "
+                                 "(default 0)"),
+        },
+    ),
+    "cartpole": (
+        _make_cartpole,
+        {"deterministic": _deterministic("the force is exactly +-10 N")},
+    ),
+    "carvel": (
+        _make_carvel,
+        {
+            "deterministic": Option(bool, "accepted for uniformity; the car simulation "
+                                          "has no noise either way"),
+            "lag": Option(bool, "the brake pedal follows its target through a slow, "
+                                "hidden motor (actuator delay)"),
+            "random_targets": Option(bool, "target and start velocity uniform integers "
+                                           "0..11 (default true); false: 2 -> 7 m/s"),
+        },
+    ),
+    "lightworld": (
+        _make_lightworld,
+        {"deterministic": _deterministic("moves always go in the intended direction")},
+    ),
+    "tworooms": (
+        _make_tworooms,
+        {
+            "deterministic": _deterministic("moves always go in the intended direction"),
+            "delay": Option(int, "each action executes this many steps after it is "
+                                 "chosen (default 0)"),
+        },
+    ),
+    "fourrooms": (
+        _make_fourrooms,
+        {"deterministic": _deterministic("moves always go in the intended direction")},
+    ),
+    "puddleworld": (
+        _make_puddleworld,
+        {"deterministic": _deterministic("moves are exactly 0.05, without Gaussian noise")},
     ),
 }
 

@@ -75,3 +75,36 @@ def test_unparsable_value(bad: str) -> None:
         make_env("taxi", {"fickle": bad}, seed=0)
     msg = str(exc.value)
     assert "'fickle'" in msg and repr(bad) in msg and "bool" in msg
+
+
+@pytest.mark.parametrize("name", ENV_NAMES)
+@pytest.mark.parametrize("options", [{}, {"deterministic": "true"}])
+def test_every_env_builds_and_stays_in_its_spec(name: str, options: dict[str, str]) -> None:
+    env = make_env(name, options, seed=3)
+    spec = env.spec
+    assert "deterministic" in env_options(name)
+    rng = np.random.default_rng(0)
+    s, _ = env.reset()
+    assert spec.state_problem(s) is None, spec.state_problem(s)
+    for _ in range(50):
+        s, r, terminated, truncated, _ = env.step(int(rng.integers(spec.num_actions)))
+        assert spec.state_problem(s) is None, spec.state_problem(s)
+        assert spec.reward_min - 1e-9 <= r <= spec.reward_max + 1e-9
+        assert not truncated  # the env service applies the step cap, never the env
+        assert spec.episodic or not terminated
+        if terminated:
+            s, _ = env.reset()
+    for t in env.seed_experiences():
+        assert spec.state_problem(t.s) is None and spec.state_problem(t.s2) is None
+
+
+@pytest.mark.parametrize(("name", "options"), [
+    ("fuelworld", {"highvar": "true"}), ("mountaincar", {"delay": "2"}),
+    ("tworooms", {"delay": "2"}), ("carvel", {"lag": "true", "random_targets": "false"}),
+])
+def test_env_specific_options(name: str, options: dict[str, str]) -> None:
+    env = make_env(name, options, seed=0)
+    s, _ = env.reset()
+    assert env.spec.state_problem(s) is None
+    with pytest.raises(ValueError):
+        make_env(name, {"delay": "-1"} if "delay" in options else {"nosuch": "1"}, seed=0)
