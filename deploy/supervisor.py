@@ -304,13 +304,14 @@ def default_run_dir(env: str, agent: str) -> Path:
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    from rtmba.cli import AGENT_PLANNERS
+    from rtmba.cli import AGENT_PLANNERS, user_env_options
     from services.env.registry import make_env
 
     base = load(args.config)
     env_name = args.env or base.env.name
     agent = args.agent or base.run.agent
-    run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(env_name, agent)
+    run_dir = (Path(args.run_dir) if args.run_dir
+               else default_run_dir(re.sub(r"[^A-Za-z0-9_.\-]", "-", env_name), agent))
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError(f"--run-dir {run_dir} exists and is not empty; choose a new directory")
     name = args.name or re.sub(r"[^A-Za-z0-9_.\-]", "-", run_dir.name)[-64:] or "run"
@@ -322,8 +323,11 @@ def run_from_args(args: argparse.Namespace) -> int:
         "env.max_steps": args.max_steps, "env.mode": args.env_mode, "env.rate_hz": args.env_rate,
         "run.timeout_s": args.timeout,
     }
-    if args.env_opt:
-        o["env.options"] = dict(args.env_opt)
+    options = user_env_options(args)
+    if options:
+        o["env.options"] = options
+    if args.seeds:
+        o["env.seeds_file"] = str(Path(args.seeds).resolve())
     if args.seed is not None:
         for section in ("run", "env", "actor", "learner", "planner"):
             o[f"{section}.seed"] = args.seed
@@ -341,7 +345,15 @@ def run_from_args(args: argparse.Namespace) -> int:
     from shared.config import build
 
     config = build(data, "rtmba run")
-    make_env(config.env.name, config.env.options, config.env.seed)  # fail early on bad options
+    # Fail early on bad options, a bad description or a bad seeds file.
+    env = make_env(config.env.name, config.env.options, config.env.seed)
+    if config.env.seeds_file:
+        from services.env.sdk import read_seeds
+
+        read_seeds(config.env.seeds_file, env.spec)
+    close = getattr(env, "close", None)
+    if callable(close):
+        close()
     run_dir.mkdir(parents=True, exist_ok=True)
     print(f"rtmba: {agent} on {env_name}, {config.env.episodes} episodes, "
           + (f"budgeted ({config.actor.rollouts} planning updates per action)"

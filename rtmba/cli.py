@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from shared.config import Config, ConfigError, load
@@ -39,6 +40,34 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _user_env_args(p: argparse.ArgumentParser) -> None:
+    """Seeds and gymnasium-adapter flags (each becomes an env option; see docs/own-env.md)."""
+    p.add_argument("--seeds", metavar="FILE",
+                   help="JSON lines of seed transitions {s, a, r, s2, terminal} the learner "
+                        "trains on before the first action")
+    p.add_argument("--range", action="append", type=_key_value, default=[],
+                   metavar="FEATURE=LO,HI",
+                   help="gymnasium Box dimension (name or index) range, needed where its "
+                        "bounds are infinite (repeatable)")
+    p.add_argument("--bins", type=_positive_int, metavar="N",
+                   help="gymnasium Box dimensions as N equal-width integer bins")
+    p.add_argument("--decode", metavar="FUNC",
+                   help="decoder of a gymnasium Discrete observation into variables: taxi, "
+                        "or package.module:function")
+
+
+def user_env_options(args: argparse.Namespace) -> dict[str, str]:
+    """``--env-opt`` plus the adapter flags, as env options."""
+    options = dict(args.env_opt)
+    for key, value in args.range:
+        options[f"range.{key}"] = value
+    if args.bins is not None:
+        options["bins"] = str(args.bins)
+    if args.decode:
+        options["decode"] = args.decode
+    return options
+
+
 def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="TOML configuration file (see deploy/single-host.toml)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -58,7 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="start a router and all four services; run N episodes")
     run.add_argument("--config", help="TOML configuration file; flags override it")
-    run.add_argument("--env", help="environment name (taxi)")
+    run.add_argument("--env", help="environment: a built-in name (taxi), "
+                                   "package.module:factory, or gym:ID")
     run.add_argument("--env-opt", action="append", type=_key_value, default=[],
                      metavar="KEY=VALUE", help="environment option, e.g. deterministic=true")
     run.add_argument("--agent", choices=sorted(AGENT_PLANNERS), help="agent (default rmax)")
@@ -81,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--timeout", type=_positive_float, metavar="S",
                      help="give up (exit 1) if the episodes are not done after S seconds")
     run.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
+    _user_env_args(run)
 
     router = sub.add_parser("router", help="a zenoh router")
     router.add_argument("--config")
@@ -88,8 +119,15 @@ def build_parser() -> argparse.ArgumentParser:
                         help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
     router.add_argument("--run-dir", help=argparse.SUPPRESS)
 
-    env = sub.add_parser("env", help="serve an environment on the bus")
+    env = sub.add_parser(
+        "env", help="serve an environment on the bus",
+        usage="rtmba env [serve package.module:factory | gym ID | --name NAME] [options]")
+    env.add_argument("form", nargs="?", choices=["serve", "gym"],
+                     help="serve TARGET: a user env (package.module:factory); "
+                          "gym ID: a gymnasium env")
+    env.add_argument("target", nargs="?", help=argparse.SUPPRESS)
     _bus_args(env)
+    _user_env_args(env)
     env.add_argument("--id", help="env id (default env0)")
     env.add_argument("--name", dest="env_name", help="environment name (taxi)")
     env.add_argument("--env-opt", action="append", type=_key_value, default=[],
@@ -143,11 +181,25 @@ def service_config(args: argparse.Namespace) -> Config:
         if args.listen:
             o["router.listen"] = args.listen
     elif cmd == "env":
-        o.update({"env.id": args.id, "env.name": args.env_name, "env.mode": args.mode,
+        name = args.env_name
+        if args.form is not None:
+            if not args.target or args.env_name:
+                raise ConfigError(f"rtmba env {args.form} takes one "
+                                  f"{'TARGET' if args.form == 'serve' else 'ID'} and no --name")
+            name = args.target
+            if args.form == "gym" and not name.lower().startswith("gym:"):
+                name = f"gym:{name}"
+        elif args.target:
+            raise ConfigError(f"unexpected {args.target!r}; use rtmba env serve TARGET or "
+                              "rtmba env gym ID")
+        o.update({"env.id": args.id, "env.name": name, "env.mode": args.mode,
                   "env.rate_hz": args.rate, "env.max_steps": args.max_steps,
                   "env.episodes": args.episodes, "env.seed": args.seed})
-        if args.env_opt:
-            o["env.options"] = dict(args.env_opt)
+        options = user_env_options(args)
+        if options:
+            o["env.options"] = options
+        if args.seeds:
+            o["env.seeds_file"] = str(Path(args.seeds).resolve())
     elif cmd == "actor":
         o.update({"actor.id": args.id, "actor.env_id": args.env_id, "actor.rate_hz": args.rate,
                   "actor.rollouts": args.rollouts, "actor.seed": args.seed})

@@ -80,6 +80,9 @@ class EnvConfig(Section):
     lockstep_timeout_s: float = Field(
         default=1.0, gt=0, le=3600, description="re-publish the observation if no action"
     )
+    seeds_file: str | None = Field(
+        default=None, description="JSON lines of seed transitions the learner trains on first"
+    )
 
     @field_validator("id")
     @classmethod

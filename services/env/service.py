@@ -19,6 +19,7 @@ import numpy as np
 from services.env.base import Environment
 from shared.config import BusConfig, EnvConfig
 from shared.messages import Action, Description, ExperienceBatch, Observation
+from shared.ratelog import RateLimitedLog
 from shared.service import ServiceRuntime
 from shared.validation import action_check
 
@@ -60,6 +61,12 @@ class EnvService:
         self.rt = ServiceRuntime("env", cfg.id, run, bus, run_dir)
         self.spec = env.spec
         self.keys = self.rt.bus.keys
+        self._ratelog = RateLimitedLog(self.rt.log)
+        self.file_seeds: list[Any] = []
+        if cfg.seeds_file:
+            from services.env.sdk import read_seeds
+
+            self.file_seeds = read_seeds(cfg.seeds_file, self.spec)
         self.description = Description(
             run=run, env_id=cfg.id, spec=self.spec, max_steps=cfg.max_steps, mode=cfg.mode,
             rate_hz=cfg.rate_hz if cfg.mode == "free" else None,
@@ -108,7 +115,7 @@ class EnvService:
     def _seeds_reply(self, _params: dict[str, str]) -> list[Any]:
         from shared.validation import transitions_to_experiences
 
-        seeds = self.env.seed_experiences()
+        seeds = [*self.env.seed_experiences(), *self.file_seeds]
         return [ExperienceBatch(run=self.rt.bus.run, source=f"env/{self.cfg.id}",
                                 experiences=transitions_to_experiences(
                                     seeds, self.rt.bus.run, f"env-{self.cfg.id}"))]
@@ -116,13 +123,23 @@ class EnvService:
     # -- the loop ----------------------------------------------------------------------
 
     def _publish(self, state: np.ndarray, episode: int, step: int, reward: float,
-                 terminated: bool, truncated: bool, last_action: int | None) -> Observation:
-        problem = self.spec.state_problem(state)
+                 terminated: bool, truncated: bool,
+                 last_action: int | None) -> Observation | None:
+        from services.env.sdk import observation_problem
+
+        problem = observation_problem(self.spec, state, reward)
         if problem is not None:
-            raise ValueError(f"env {self.spec.name} produced a bad state: {problem}")
+            # Refused, not published: the episode is abandoned, nothing bad is learned.
+            self.rt.metrics.inc("rejected.bad_state")
+            self.rt.metrics.inc("abandoned_episodes")
+            self._ratelog.warning(
+                "refused a bad observation",
+                f"env {self.spec.name} episode {episode} step {step}: {problem}; "
+                "not published, episode abandoned")
+            return None
         obs = Observation(
             run=self.rt.bus.run, env_id=self.cfg.id, seq=self.seq, episode=episode, step=step,
-            state=np.asarray(state, dtype=np.float64).tolist(), reward=reward,
+            state=np.asarray(state, dtype=np.float64).tolist(), reward=float(reward),
             terminated=terminated, truncated=truncated, last_action=last_action, t=time.time(),
         )
         self._obs_pub.put(obs)
@@ -170,6 +187,10 @@ class EnvService:
             state, _ = self.env.reset(seed=cfg.seed * 1_000_003 + episode)
             obs = self._publish(state, episode, 0, 0.0, False, False, None)
             ret, step, started = 0.0, 0, time.monotonic()
+            if obs is None:
+                self._end_episode(episode, ret, step, started, False)
+                self.rt.stop.wait(0.1)  # an env whose resets are all bad must not spin
+                continue
             last_sent = started
             next_tick = time.monotonic() + period
             while not self.rt.stop.is_set():
@@ -189,21 +210,27 @@ class EnvService:
                     break
                 state, reward, terminated, env_truncated, _ = self.env.step(act.action)
                 step += 1
-                ret += reward
                 truncated = (env_truncated or step >= cfg.max_steps) and not terminated
                 self.seq += 1
                 self.rt.metrics.inc("steps")
-                obs = self._publish(state, episode, step, float(reward), bool(terminated),
+                obs = self._publish(state, episode, step, reward, bool(terminated),
                                     truncated, act.action)
-                if terminated or truncated:
-                    self.episodes.append(ret, step, time.monotonic() - started, terminated)
-                    self.seq += 1
-                    self._save_seq()
-                    self.rt.metrics.inc("episodes")
-                    self.rt.metrics.set("last_episode_reward", ret)
-                    log.info("episode %d: reward %.6g in %d steps", episode + 1, ret, step)
+                if obs is not None:
+                    ret += obs.reward
+                if obs is None or terminated or truncated:
+                    self._end_episode(episode, ret, step, started,
+                                      obs is not None and bool(terminated))
                     break
         self._save_seq()
+
+    def _end_episode(self, episode: int, ret: float, step: int, started: float,
+                     terminated: bool) -> None:
+        self.episodes.append(ret, step, time.monotonic() - started, terminated)
+        self.seq += 1
+        self._save_seq()
+        self.rt.metrics.inc("episodes")
+        self.rt.metrics.set("last_episode_reward", ret)
+        self.rt.log.info("episode %d: reward %.6g in %d steps", episode + 1, ret, step)
 
 
 def serve(env: Environment, cfg: EnvConfig, run: str, bus: BusConfig,
