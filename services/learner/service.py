@@ -80,7 +80,7 @@ class LearnerService:
         self.agent.absorb(batch)
         if self.version_path is not None and self.version_path.exists():
             self.version = int(json.loads(self.version_path.read_text())["version"])
-        self.rt.metrics.counters["learned"] = float(len(batch))
+        self.rt.metrics.counters["learned"] = len(batch)
         self.rt.log.info("restored %d experiences from the checkpoint (model version %d)",
                          len(batch), self.version)
         return True
