@@ -56,6 +56,10 @@ def test_planner_killed_mid_run_actor_keeps_rate(processes: Processes, tmp_path:
     assert actor["deadline_misses"] <= 2, actor
     assert actor["lateness_ms"]["p99"] < 10.0, actor["lateness_ms"]
     assert metrics["experiences"]["learned"] == metrics["experiences"]["sent"]
+    # The restarted planner fetched the newest model by query and served a policy within
+    # 5 s of its process starting (imports included; about 1 s measured here).
+    assert metrics["planner"]["first_policy_s"] < 5.0
+    assert metrics["planner"]["model_fetch_s"] < 2.5
     for pid in service_pids(run_dir).values():
         assert not pid_alive(pid)
 
