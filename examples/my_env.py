@@ -87,9 +87,11 @@ def main() -> None:
     parser.add_argument("--length", type=int, default=5)
     parser.add_argument("--mode", choices=["lockstep", "free"], default="lockstep")
     parser.add_argument("--episodes", type=int)
+    parser.add_argument("--max-steps", type=int, default=100)
+    parser.add_argument("--run-dir", help="where episodes.csv and metrics go (optional)")
     args = parser.parse_args()
     serve(make(length=args.length), run=args.run, connect=args.connect, mode=args.mode,
-          episodes=args.episodes, max_steps=100)
+          episodes=args.episodes, max_steps=args.max_steps, run_dir=args.run_dir)
 
 
 if __name__ == "__main__":
