@@ -82,7 +82,7 @@ class Child:
 
 class Supervisor:
     def __init__(self, config: Config, run_dir: Path, episodes: int, quiet: bool = False,
-                 timeout_s: float | None = None) -> None:
+                 timeout_s: float | None = None, resume: bool = False) -> None:
         self.config = config
         self.run_dir = run_dir
         self.episodes = episodes
@@ -102,8 +102,27 @@ class Supervisor:
         self.children["router"].command = [*base, "router", "--config", str(self.config_path)]
         self.episode_rows_seen = 0
         self.rewards: list[float] = []
+        if resume:
+            self._load_previous()
         self.peak_rss = 0
         self.started = time.monotonic()
+
+    def _load_previous(self) -> None:
+        """On resume: the episodes already done and the restarts already counted."""
+        path = self.run_dir / "episodes.csv"
+        if path.exists():
+            with path.open() as fh:
+                rows = [r for r in csv.DictReader(fh) if r.get("total_steps")]
+            self.rewards = [float(r["reward"]) for r in rows]
+            self.episode_rows_seen = len(rows)
+        previous = self.run_dir / "metrics.json"
+        if previous.exists():
+            try:
+                counted = json.loads(previous.read_text()).get("services", {})
+            except ValueError:
+                counted = {}
+            for name, child in self.children.items():
+                child.restarts = int(counted.get(name, {}).get("restarts", 0))
 
     # -- bookkeeping -------------------------------------------------------------------
 
@@ -136,10 +155,10 @@ class Supervisor:
             self.rewards.append(reward)
             if not self.quiet:
                 recent = self.rewards[-10:]
+                elapsed = time.monotonic() - self.started
                 print(f"episode {int(row['episode']):5d}  reward {reward:9.2f}  "
                       f"steps {int(row['steps']):5d}  mean(last {len(recent)}) "
-                      f"{sum(recent) / len(recent):9.2f}  [{time.monotonic() - self.started:7.1f} s]",
-                      flush=True)
+                      f"{sum(recent) / len(recent):9.2f}  [{elapsed:7.1f} s]", flush=True)
         self.episode_rows_seen = len(complete)
         return len(complete)
 
@@ -303,10 +322,48 @@ def default_run_dir(env: str, agent: str) -> Path:
     return Path("runs") / f"{stamp}-{env}-{agent}"
 
 
+RESUME_ALLOWED = {"episodes", "timeout", "quiet", "resume"}
+
+
+def resume_from_args(args: argparse.Namespace) -> int:
+    """Continue a run: same config, same run dir; every service reloads its state."""
+    run_dir = Path(args.resume)
+    config_path = run_dir / "config.toml"
+    if not config_path.exists():
+        raise ConfigError(f"--resume {run_dir}: no config.toml there; is it a run directory?")
+    given = [k for k, v in vars(args).items()
+             if k not in RESUME_ALLOWED | {"command"} and v not in (None, False, [])]
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in sorted(given))
+        raise ConfigError(f"--resume takes its settings from {config_path}; drop {flags} "
+                          "(only --episodes, --timeout and --quiet may be given)")
+    config = load(config_path)
+    episodes = args.episodes or config.env.episodes or config.run.episodes
+    data = config.model_dump(exclude_none=True)
+    data["env"]["episodes"] = episodes
+    data["run"]["dir"] = str(run_dir.resolve())
+    if args.timeout is not None:
+        data["run"]["timeout_s"] = args.timeout
+    if all(e.startswith("tcp/127.0.0.1:") for e in config.router.listen):
+        port = free_port()  # the old port may be taken by now
+        data["router"]["listen"] = [f"tcp/127.0.0.1:{port}"]
+        data["bus"]["connect"] = [f"tcp/127.0.0.1:{port}"]
+    from shared.config import build
+
+    config = build(data, str(config_path))
+    supervisor = Supervisor(config, run_dir, episodes, quiet=args.quiet,
+                            timeout_s=config.run.timeout_s, resume=True)
+    print(f"rtmba: resuming {run_dir} at episode {supervisor.episode_rows_seen + 1} "
+          f"of {episodes}", flush=True)
+    return supervisor.run()
+
+
 def run_from_args(args: argparse.Namespace) -> int:
     from rtmba.cli import AGENT_PLANNERS, user_env_options
     from services.env.registry import make_env
 
+    if getattr(args, "resume", None):
+        return resume_from_args(args)
     base = load(args.config)
     env_name = args.env or base.env.name
     agent = args.agent or base.run.agent

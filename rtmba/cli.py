@@ -111,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--timeout", type=_positive_float, metavar="S",
                      help="give up (exit 1) if the episodes are not done after S seconds")
     run.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
+    run.add_argument("--resume", metavar="DIR",
+                     help="continue the run in DIR from its checkpoints (its config.toml "
+                          "decides everything; --episodes may raise the target)")
     _user_env_args(run)
 
     router = sub.add_parser("router", help="a zenoh router")

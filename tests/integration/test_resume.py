@@ -1,0 +1,62 @@
+"""`rtmba run --resume DIR` continues a stopped run from its checkpoints."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+from pathlib import Path
+
+from tests.integration.conftest import (
+    Processes,
+    child_env,
+    read_episodes,
+    read_json,
+    rtmba_cmd,
+    wait_for,
+)
+
+
+def test_resume_continues_from_the_checkpoint(processes: Processes, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    log = tmp_path / "first.log"
+    first = processes.start(
+        rtmba_cmd("run", "--env", "taxi", "--agent", "rmax", "--episodes", "100",
+                  "--rollouts", "1", "--seed", "6", "--run-dir", str(run_dir), "--quiet"),
+        log=log,
+    )
+    assert wait_for(lambda: len(read_episodes(run_dir)) >= 4, 90), log.read_text()[-2000:]
+    first.send_signal(signal.SIGINT)  # a person pressing Ctrl-C
+    assert first.wait(timeout=30) == 128 + signal.SIGINT
+    done_before = len(read_episodes(run_dir))
+    before = read_json(run_dir / "metrics.json")
+    versions_before = before["learner"]["model_versions"]
+    assert before["experiences"]["learned"] > 0
+
+    second = processes.start(
+        rtmba_cmd("run", "--resume", str(run_dir), "--episodes", str(done_before + 4),
+                  "--timeout", "120"),
+        log=tmp_path / "second.log",
+    )
+    assert second.wait(timeout=150) == 0, (tmp_path / "second.log").read_text()[-3000:]
+    rows = read_episodes(run_dir)
+    assert len(rows) == done_before + 4
+    assert [int(r["episode"]) for r in rows] == list(range(1, done_before + 5))
+    after = read_json(run_dir / "metrics.json")
+    steps = sum(int(r["steps"]) for r in rows)
+    # The learner reloaded what it had learned and added the new steps, nothing twice.
+    assert after["experiences"]["learned"] == after["actor"]["experience_log_size"]
+    assert abs(after["experiences"]["learned"] - steps) <= 1000  # the abandoned episode
+    assert after["learner"]["model_versions"] > versions_before
+    text = (tmp_path / "second.log").read_text()
+    assert f"resuming {run_dir} at episode {done_before + 1}" in text
+
+
+def test_resume_refuses_other_settings(tmp_path: Path) -> None:
+    (tmp_path / "config.toml").write_text("[run]\nname = 'x'\n")
+    result = subprocess.run(rtmba_cmd("run", "--resume", str(tmp_path), "--agent", "texplore"),
+                            capture_output=True, text=True, env=child_env(), timeout=60)
+    assert result.returncode == 2
+    assert "--agent" in result.stderr and "config.toml" in result.stderr
+    result = subprocess.run(rtmba_cmd("run", "--resume", str(tmp_path / "nope")),
+                            capture_output=True, text=True, env=child_env(), timeout=60)
+    assert result.returncode == 2 and "no config.toml" in result.stderr
