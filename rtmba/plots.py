@@ -1,0 +1,297 @@
+"""Learning-curve figures from run directories, beside the reference C++ curves.
+
+One PNG per env, two panels: the return per episode (moving average, mean across seeds
+with a 95% t-band per agent) and the cumulative reward against steps (the time-constrained
+view; the env's lifetime L is marked). Reference curves and window means
+(``benchmarks/reference/``) are drawn dashed in the agent's colour where they exist.
+
+    rtmba plot runs/exp1 [runs/exp2 | a run dir ...] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import re
+import sys
+import tomllib
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rtmba.summary import LIFETIMES, Run, parse_windows, read_results, t_critical
+
+REFERENCE_DIR = Path(__file__).resolve().parents[1] / "benchmarks" / "reference"
+
+
+# -- reference data ----------------------------------------------------------------------
+
+
+@dataclass
+class Reference:
+    """Reference figures by (env, agent), default settings only (no variant)."""
+
+    windows: dict[tuple[str, str], dict[str, float]] = field(default_factory=dict)
+    curves: dict[tuple[str, str], list[Run]] = field(default_factory=dict)
+
+    def optimal(self, env: str) -> float | None:
+        return self.windows.get((env, "optimal"), {}).get("all")
+
+
+def load_reference(ref_dir: Path = REFERENCE_DIR) -> Reference:
+    ref = Reference()
+    wpath = ref_dir / "windows.csv"
+    if wpath.exists():
+        with wpath.open() as fh:
+            for row in csv.DictReader(fh):
+                if row["variant"]:
+                    continue
+                ref.windows.setdefault((row["domain"], row["agent"]), {})[row["window"]] = \
+                    float(row["mean_reward"])
+    for path in sorted((ref_dir / "curves").glob("*.csv")):
+        m = re.fullmatch(r"([a-z]+)_([a-z]+)_(\d+)", path.stem)  # no variant suffix
+        if m is None:
+            continue
+        agent, env, seed = m.group(1), m.group(2), int(m.group(3))
+        with path.open() as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows or "episode" not in rows[0]:
+            continue
+        # Steps are usable for the cumulative panel only if every episode has them.
+        steps = [int(r["steps"]) if r["steps"] and r["steps_estimated"] == "0" else 0
+                 for r in rows]
+        ref.curves.setdefault((env, agent), []).append(
+            Run(agent, env, seed, [float(r["reward"]) for r in rows], steps,
+                [float(r["wall_s"] or 0) for r in rows]))
+    return ref
+
+
+def reference_table(ref: Reference) -> dict[tuple[str, str], dict[str, float]]:
+    """Window means in episode windows only (for summary.md)."""
+    return {k: {w: v for w, v in d.items() if w != "all"} for k, d in ref.windows.items()
+            if any(w != "all" for w in d)}
+
+
+# -- run directories ---------------------------------------------------------------------
+
+
+def read_run_dir(path: Path) -> Run | None:
+    """A run directory's episodes (finished rows of episodes.csv) and its agent, env and
+    seed (from its config.toml); None if either file is missing or unreadable."""
+    eps, cfg = path / "episodes.csv", path / "config.toml"
+    if not eps.exists() or not cfg.exists():
+        return None
+    try:
+        conf = tomllib.loads(cfg.read_text())
+        agent = str(conf["run"]["agent"])
+        env = str(conf["env"]["name"])
+        seed = int(conf["run"].get("seed", conf["env"].get("seed", 0)))
+    except (tomllib.TOMLDecodeError, KeyError, ValueError, TypeError):
+        return None
+    rewards, steps, wall = [], [], []
+    for row in read_episode_rows(eps):
+        rewards.append(row[0])
+        steps.append(row[1])
+        wall.append(row[2])
+    return Run(agent, env, seed, rewards, steps, wall)
+
+
+def read_episode_rows(path: Path) -> list[tuple[float, int, float]]:
+    """(reward, steps, wall_s) of each finished episode; a half-written last line (the
+    run is still going) is skipped."""
+    out = []
+    try:
+        with path.open() as fh:
+            for row in csv.DictReader(fh):
+                try:
+                    if not row.get("total_steps"):
+                        continue
+                    out.append((float(row["reward"]), int(row["steps"]),
+                                float(row["wall_s"] or 0.0)))
+                except (TypeError, ValueError):
+                    continue
+    except OSError:
+        return []
+    return out
+
+
+def discover(paths: Sequence[Path]) -> list[Run]:
+    """Runs under ``paths``: run directories (anywhere below, set-aside ``.partial``
+    directories excepted), else an experiment's results.csv."""
+    runs: list[Run] = []
+    for root in paths:
+        found = False
+        candidates = [root] if (root / "episodes.csv").exists() else \
+            sorted(p.parent for p in root.rglob("episodes.csv"))
+        for d in candidates:
+            if any(".partial" in part for part in d.relative_to(root).parts):
+                continue
+            run = read_run_dir(d)
+            if run is not None and run.rewards:
+                runs.append(run)
+                found = True
+        if not found and (root / "results.csv").exists():
+            runs.extend(read_results(root / "results.csv"))
+    return runs
+
+
+# -- curves ------------------------------------------------------------------------------
+
+
+def smooth(x: np.ndarray, w: int) -> np.ndarray:
+    """Centred moving average over ``w`` points; the window shrinks at the ends."""
+    if w <= 1 or x.size == 0:
+        return x.astype(np.float64)
+    c = np.concatenate([[0.0], np.cumsum(x, dtype=np.float64)])
+    i = np.arange(x.size)
+    lo = np.maximum(0, i - w // 2)
+    hi = np.minimum(x.size, i + (w - w // 2))
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def mean_band(curves: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+    """Mean over curves (cut to the shortest) and the 95% t half-width (None if one)."""
+    n = min(len(c) for c in curves)
+    m = np.vstack([c[:n] for c in curves])
+    mean = m.mean(axis=0)
+    if m.shape[0] < 2:
+        return mean, None
+    half = t_critical(m.shape[0] - 1) * m.std(axis=0, ddof=1) / math.sqrt(m.shape[0])
+    return mean, half
+
+
+def default_smoothing(episodes: int) -> int:
+    return max(1, int(round(episodes / 30)))
+
+
+def _cumulative_on_grid(run: Run, grid: np.ndarray) -> np.ndarray:
+    x = np.concatenate([[0], np.cumsum(run.steps)])
+    y = np.concatenate([[0.0], np.cumsum(run.rewards)])
+    return np.interp(grid, x, y)
+
+
+def file_name(env: str) -> str:
+    return "curves_" + re.sub(r"[^A-Za-z0-9_.\-]", "-", env) + ".png"
+
+
+def plot_env(env: str, runs: Sequence[Run], out_path: Path, reference: Reference | None = None,
+             smoothing: int | None = None, lifetime: int | None = None) -> Path:
+    """Draw one env's figure (see the module docstring) to ``out_path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_agent: dict[str, list[Run]] = defaultdict(list)
+    for r in runs:
+        by_agent[r.agent].append(r)
+    episodes = min(len(r.rewards) for r in runs)
+    w = smoothing if smoothing is not None else default_smoothing(episodes)
+    lifetime = LIFETIMES.get(env) if lifetime is None else lifetime
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.8))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, agent in enumerate(sorted(by_agent)):
+        rs = by_agent[agent]
+        color = colors[k % len(colors)]
+        mean, half = mean_band([smooth(np.asarray(r.rewards), w) for r in rs])
+        x = np.arange(1, mean.size + 1)
+        ax1.plot(x, mean, color=color, label=f"{agent} ({len(rs)} seeds)")
+        if half is not None:
+            ax1.fill_between(x, mean - half, mean + half, color=color, alpha=0.2, lw=0)
+        shortest = min(r.total_steps for r in rs)
+        grid = np.linspace(0, shortest, 200)
+        cm, ch = mean_band([_cumulative_on_grid(r, grid) for r in rs])
+        ax2.plot(grid, cm, color=color, label=agent)
+        if ch is not None:
+            ax2.fill_between(grid, cm - ch, cm + ch, color=color, alpha=0.2, lw=0)
+        if reference is None:
+            continue
+        refs = reference.curves.get((env, agent), [])
+        for j, ref in enumerate(refs):
+            y = smooth(np.asarray(ref.rewards[:mean.size]), w)
+            seeds = ", ".join(str(r.seed) for r in refs)
+            ax1.plot(np.arange(1, y.size + 1), y, color=color, ls="--", lw=1, alpha=0.8,
+                     label=f"{agent} reference C++ (seed {seeds})" if j == 0 else None)
+            if all(ref.steps):
+                rgrid = np.linspace(0, min(sum(ref.steps), max(shortest, 1)), 200)
+                ax2.plot(rgrid, _cumulative_on_grid(ref, rgrid), color=color, ls="--", lw=1)
+        for label, value in reference.windows.get((env, agent), {}).items():
+            if label == "all":
+                continue
+            first, last = parse_windows(label)[0]
+            if first > mean.size:
+                continue
+            ax1.hlines(value, first, min(last, mean.size), color=color, lw=3, alpha=0.5)
+    if reference is not None and reference.optimal(env) is not None:
+        ax1.axhline(reference.optimal(env), color="k", ls=":", lw=1,
+                    label="optimal policy (reference)")
+    if lifetime is not None and lifetime <= ax2.get_xlim()[1]:
+        ax2.axvline(lifetime, color="k", ls=":", lw=1)
+        ax2.annotate(f"lifetime {lifetime:,}", (lifetime, 0.02), xycoords=("data", "axes fraction"),
+                     rotation=90, ha="right", va="bottom", fontsize=8)
+    ax1.set_xlabel("episode")
+    ax1.set_ylabel("return" + (f" (moving average over {w} episodes)" if w > 1 else ""))
+    ax1.set_title(f"{env}: return per episode (mean, 95% band; dashed and bars: reference)",
+                  fontsize=10)
+    ax1.legend(fontsize=8)
+    ax2.set_xlabel("steps")
+    ax2.set_ylabel("cumulative reward")
+    ax2.set_title(f"{env}: cumulative reward against steps", fontsize=10)
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=100)
+    plt.close(fig)
+    return out_path
+
+
+def plot_all(runs: Sequence[Run], out_dir: Path, reference: Reference | None = None,
+             smoothing: int | None = None) -> list[Path]:
+    """One figure per env in ``runs``; returns the paths written."""
+    by_env: dict[str, list[Run]] = defaultdict(list)
+    for r in runs:
+        if r.rewards:
+            by_env[r.env].append(r)
+    return [plot_env(env, rs, out_dir / file_name(env), reference, smoothing)
+            for env, rs in sorted(by_env.items())]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rtmba plot", description=__doc__.splitlines()[0])
+    p.add_argument("dirs", nargs="+", metavar="DIR",
+                   help="run directories, or directories holding them (an experiment's --out)")
+    p.add_argument("--out", metavar="DIR", help="where the PNGs go (default: the first DIR)")
+    p.add_argument("--episodes", type=int, metavar="N", help="use only the first N episodes")
+    p.add_argument("--smooth", type=int, metavar="W",
+                   help="moving-average width in episodes (default: episodes / 30)")
+    p.add_argument("--no-reference", action="store_true", help="do not draw reference curves")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    paths = [Path(d) for d in args.dirs]
+    missing = [str(p) for p in paths if not p.is_dir()]
+    if missing:
+        print(f"rtmba plot: not a directory: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    runs = discover(paths)
+    if args.episodes:
+        runs = [Run(r.agent, r.env, r.seed, r.rewards[:args.episodes], r.steps[:args.episodes],
+                    r.wall_s[:args.episodes]) for r in runs]
+    if not runs:
+        print("rtmba plot: no finished episodes under " + ", ".join(map(str, paths)),
+              file=sys.stderr)
+        return 1
+    ref = None if args.no_reference else load_reference()
+    for path in plot_all(runs, Path(args.out) if args.out else paths[0], ref, args.smooth):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

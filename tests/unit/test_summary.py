@@ -1,0 +1,109 @@
+"""Summary statistics on hand-made data: t-intervals, lifetimes, windows, the tables."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from rtmba.summary import (
+    Run,
+    default_windows,
+    lifetime_reward,
+    mean_ci,
+    parse_windows,
+    read_results,
+    summarize,
+    t_critical,
+    write_results,
+    write_summary,
+)
+
+
+def test_mean_ci_by_hand() -> None:
+    s = mean_ci([1.0, 2.0, 3.0, 6.0])  # mean 3, sample sd sqrt(14/3), df 3: t = 3.182
+    assert s.mean == 3.0 and s.n == 4
+    assert s.half == pytest.approx(3.182 * math.sqrt(14 / 3) / 2)
+    assert s.low == pytest.approx(3.0 - s.half) and s.high == pytest.approx(3.0 + s.half)
+    one = mean_ci([5.0])
+    assert one.half is None and one.fmt() == "5.0"
+    assert mean_ci([1.0, 3.0]).fmt() == f"2.0 ± {12.706:.1f}"  # sd sqrt(2), /sqrt(2) = 1
+    with pytest.raises(ValueError):
+        mean_ci([])
+
+
+def test_t_critical() -> None:
+    assert t_critical(1) == 12.706 and t_critical(4) == 2.776 and t_critical(30) == 2.042
+    assert t_critical(35) == 2.042  # between entries: the smaller df (wider)
+    assert t_critical(1000) == 1.960
+    with pytest.raises(ValueError):
+        t_critical(0)
+
+
+def test_lifetime_reward_prorates_the_straddling_episode() -> None:
+    rewards, steps = [-10.0, -20.0, 5.0], [10, 20, 5]
+    assert lifetime_reward(rewards, steps, 10) == -10.0
+    assert lifetime_reward(rewards, steps, 20) == pytest.approx(-10.0 - 20.0 * 10 / 20)
+    assert lifetime_reward(rewards, steps, 35) == -25.0
+    assert lifetime_reward(rewards, steps, 1000) == -25.0  # shorter run: all of it
+    assert lifetime_reward(rewards, steps, 0) == 0.0
+
+
+def test_windows() -> None:
+    assert default_windows(3) == [(1, 3)]
+    assert default_windows(20) == [(1, 20)]
+    assert default_windows(100) == [(1, 20), (21, 40), (41, 60), (61, 100)]
+    assert default_windows(150)[-1] == (101, 150)
+    assert parse_windows("1-10, 11-20") == [(1, 10), (11, 20)]
+    for bad in ("5", "0-3", "4-2"):
+        with pytest.raises(ValueError):
+            parse_windows(bad)
+
+
+def runs() -> list[Run]:
+    return [
+        Run("a", "taxi", 1, [-10.0, -5.0, 1.0, 2.0], [10, 5, 3, 2], [0.1] * 4),
+        Run("a", "taxi", 2, [-20.0, -1.0, 3.0, 4.0], [20, 1, 3, 4], [0.1] * 4),
+        Run("b", "taxi", 1, [-4.0, -4.0, -4.0, -4.0], [4, 4, 4, 4], [0.1] * 4),
+        Run("b", "taxi", 2, [-2.0, -2.0, -2.0, -2.0], [2, 2, 2, 2], [0.1] * 4),
+        Run("a", "mine", 1, [1.0, 1.0], [1, 1], [0.0, 0.0]),
+    ]
+
+
+def test_summarize() -> None:
+    s = summarize(runs(), windows=[(1, 2), (3, 4)])
+    taxi = s["taxi"]
+    # The shortest taxi run (b, seed 2) has 8 steps: everyone is measured over 8 steps.
+    assert taxi["lifetime"] == 8 and taxi["lifetime_nominal"] == 6000
+    a = taxi["agents"]["a"]
+    assert a["lifetime"]["values"] == pytest.approx([-10.0 * 8 / 10, -20.0 * 8 / 20])
+    assert a["lifetime"]["mean"] == pytest.approx(-8.0)
+    assert a["windows"]["1-2"]["values"] == [-15.0, -21.0]
+    assert a["windows"]["1-2"]["mean"] == -18.0
+    assert a["windows"]["1-2"]["ci95"] == pytest.approx(12.706 * math.sqrt(18.0) / math.sqrt(2))
+    assert a["windows"]["3-4"]["per_episode"]["mean"] == pytest.approx(2.5)
+    b = taxi["agents"]["b"]
+    assert b["lifetime"]["values"] == [-8.0, -8.0] and b["lifetime"]["ci95"] == 0.0
+    assert s["mine"]["lifetime"] is None and "lifetime" not in s["mine"]["agents"]["a"]
+    # Default windows follow the fewest episodes.
+    assert summarize(runs())["taxi"]["windows"] == ["1-4"]
+
+
+def test_results_round_trip_and_files(tmp_path: Path) -> None:
+    path = tmp_path / "results.csv"
+    assert write_results(path, runs()) == 18
+    back = {(r.agent, r.env, r.seed): r for r in read_results(path)}
+    for r in runs():
+        got = back[(r.agent, r.env, r.seed)]
+        assert got.rewards == r.rewards and got.steps == r.steps
+    md = tmp_path / "summary.md"
+    ref = {("taxi", "a"): {"1-2": -100.0, "3-4": 7.0}}
+    s = write_summary(md, read_results(path), windows=[(1, 2), (3, 4)], reference=ref)
+    text = md.read_text()
+    assert "## taxi" in text and "## mine" in text
+    assert "| a | 2 | -8.0 ± 0.0 | -18.0 ± 38.1 | 5.0 ± 25.4 |" in text
+    assert "| a (rtmba) | -9.0 ± 19.1 | 2.5 ± 12.7 |" in text
+    assert "| a (reference) | -100 | 7 |" in text
+    assert json.loads(md.with_suffix(".json").read_text()) == json.loads(json.dumps(s))
