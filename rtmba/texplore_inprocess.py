@@ -36,6 +36,10 @@ class RunConfig:
     epsilon: float = 0.0
     variance: float = 0.0  # VANIR v
     novelty: float = 0.0  # VANIR n
+    ee_visits: int = 0  # explicit exploration: pairs tried fewer times are optimistic
+    ee_reward: float | None = None  # their planning reward floor (None: reward max)
+    ee_uncertain: float = 0.0  # only when the trees' disagreement is at least this
+    ee_terminal: bool = False  # R-Max style: such a pair ends the rollout
 
 
 @dataclass
@@ -56,7 +60,9 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     spec = env.spec
     model = TexploreModel(spec, n_trees=cfg.n_trees, relative=cfg.relative, seed=seed)
     planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
-                         exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty))
+                         exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
+                                                 cfg.ee_visits, cfg.ee_reward, cfg.ee_uncertain,
+                                                 cfg.ee_terminal))
     rng = np.random.default_rng(seed + 7919)
     for t in env.seed_experiences():
         model.add(t)
@@ -101,10 +107,22 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--epsilon", type=float, default=0.0, help="epsilon-greedy real actions")
     p.add_argument("--variance", type=float, default=0.0, help="VANIR v (tree disagreement)")
     p.add_argument("--novelty", type=float, default=0.0, help="VANIR n (novelty distance)")
+    p.add_argument("--ee-visits", type=int, default=0,
+                   help="explicit exploration: (s, a) tried fewer times plan optimistically")
+    p.add_argument("--ee-reward", type=float, default=None,
+                   help="their reward floor in planning (default: the env's reward max)")
+    p.add_argument("--ee-uncertain", type=float, default=0.0,
+                   help="only pairs whose trees disagree at least this much")
+    p.add_argument("--ee-terminal", action="store_true",
+                   help="R-Max style: an unknown pair ends the rollout")
+    p.add_argument("--gamma", type=float, default=RunConfig.gamma, help="planner discount")
+    p.add_argument("--lam", type=float, default=RunConfig.lam, help="UCT lambda")
     args = p.parse_args(argv)
     cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, max_depth=args.max_depth,
                     relative=not args.absolute, epsilon=args.epsilon, variance=args.variance,
-                    novelty=args.novelty)
+                    novelty=args.novelty, ee_visits=args.ee_visits, ee_reward=args.ee_reward,
+                    ee_uncertain=args.ee_uncertain, ee_terminal=args.ee_terminal,
+                    gamma=args.gamma, lam=args.lam)
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, None, seed), cfg, seed)

@@ -12,9 +12,12 @@ States live in an integer-indexed table (a key per discretised state: discrete f
 rounded, continuous ones in ``nstates`` bins, history actions appended). Per (state,
 action) the model's prediction is cached as per-feature CDFs plus expected reward,
 termination probability and intrinsic bonus (VANIR: ``variance`` x disagreement +
-``novelty`` x distance to the nearest real (state, action)); the cache is refreshed lazily
-after a model change, when every state's counts are also capped (N(s,a) <= 10,
-N(s) <= 10 x actions) so new information can move the values. The rollout loop is jitted.
+``novelty`` x distance to the nearest real (state, action); explicit exploration, EE: a
+(state, action) experienced fewer than ``ee_visits`` times in that exact (discretised)
+state plans with reward max(predicted, ``ee_reward``), see :class:`Exploration`); the
+cache is refreshed lazily after a model change, when every state's counts are also capped
+(N(s,a) <= 10, N(s) <= 10 x actions) so new information can move the values. The rollout
+loop is jitted.
 """
 
 from __future__ import annotations
@@ -27,7 +30,13 @@ import numba as nb
 import numpy as np
 
 from shared.description import EnvSpec
-from shared.snapshots.forest import ForestSnapshot, novelty_core, output_distribution, seed_sampler
+from shared.snapshots.forest import (
+    ForestSnapshot,
+    novelty_core,
+    output_distribution,
+    seed_sampler,
+    visit_count_core,
+)
 
 COUNT_CAP = 10
 OUT_OF_BOUNDS_EPS = 1e-6
@@ -43,6 +52,16 @@ class Exploration:
     epsilon: float = 0.0
     variance: float = 0.0
     novelty: float = 0.0
+    # Explicit exploration (TEXPLORE-EE, R-Max-like optimism for rarely tried pairs):
+    # a (state, action) taken fewer than ``ee_visits`` times in that exact (discretised)
+    # real state, and whose trees' disagreement summed over outputs is at least
+    # ``ee_uncertain``, plans with reward max(predicted, ``ee_reward``) (None: the env's
+    # reward max, R-Max's value); with ``ee_terminal`` such a pair ends the rollout worth
+    # ee_reward / (1 - gamma), as R-Max's unknown pairs do. ee_visits 0: off.
+    ee_visits: int = 0
+    ee_reward: float | None = None
+    ee_uncertain: float = 0.0
+    ee_terminal: bool = False
 
 
 def choose_action(q: np.ndarray, rng: np.random.Generator, epsilon: float = 0.0) -> int:
@@ -64,6 +83,15 @@ def state_key(s, key_low, key_scale, key_off, key_radix):
         b = min(max(b, 0), key_radix[i] - 1)
         key = key * key_radix[i] + b  # wraps (a hash) if the radix product overflows
     return key
+
+
+@nb.njit(cache=True)
+def visit_keys(visit_states, key_low, key_scale, key_off, key_radix):
+    """The planner's key (state features only) of each real visited state."""
+    out = np.empty(visit_states.shape[0], dtype=np.int64)
+    for q in range(visit_states.shape[0]):
+        out[q] = state_key(visit_states[q], key_low, key_scale, key_off, key_radix)
+    return out
 
 
 @nb.njit(cache=True)
@@ -98,7 +126,7 @@ def _ucb(sid, q, nsa, ns, bonus_scale):
 
 @nb.njit(cache=True)
 def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start, lows, highs,
-          fparams, iparams, counters, x, buf_v, buf_p):
+          fparams, iparams, counters, x, buf_v, buf_p, kp, ee):
     """Cache the model's prediction for (state ``sid``, action ``a``)."""
     c_ver, c_r, c_t, c_b, c_off, c_len = cache
     dim, n_act, n_hist, relative, episodic = iparams[1], iparams[2], iparams[3], iparams[4], \
@@ -147,6 +175,14 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
     bonus = fparams[3] * dis_total
     if fparams[4] != 0.0:
         bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows, highs)
+    if fparams[5] > 0.0 and dis_total >= fparams[7]:
+        key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
+        if visit_count_core(key, a, ee[0], visit_start, ee[1]) < fparams[5]:
+            if fparams[8] != 0.0:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
+                bonus = fparams[6] / (1.0 - fparams[0]) - r
+                t = 1.0
+            elif r + bonus < fparams[6]:
+                bonus = fparams[6] - r
     c_r[sid, a] = r
     c_t[sid, a] = t
     c_b[sid, a] = bonus
@@ -156,7 +192,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
 @nb.njit(cache=True)
 def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cache, pool_v,
               pool_c, arrs, visit_states, visit_start, lows, highs, fparams, iparams, counters,
-              path_sid, path_a, path_r, path_first):
+              path_sid, path_a, path_r, path_first, ee):
     """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done).
     Status 1: the state table, 2: the prediction pool needs to grow first."""
     gamma, lam, bonus_scale = fparams[0], fparams[1], fparams[2]
@@ -194,14 +230,14 @@ def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cach
             a = _ucb(sid, q, nsa, ns, bonus_scale)
             if c_ver[sid, a] != counters[3]:
                 _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start,
-                      lows, highs, fparams, iparams, counters, x, buf_v, buf_p)
+                      lows, highs, fparams, iparams, counters, x, buf_v, buf_p, kp, ee)
             path_sid[depth] = sid
             path_a[depth] = a
             path_r[depth] = c_r[sid, a] + c_b[sid, a]
             path_first[depth] = stamp[sid] != st
             stamp[sid] = st
             depth += 1
-            if episodic and np.random.random() < c_t[sid, a]:
+            if (episodic or fparams[8] != 0.0) and np.random.random() < c_t[sid, a]:
                 terminal = True
                 break
             inside = True
@@ -295,8 +331,12 @@ class UCTPlanner:
         self._path_a = np.zeros(max_depth + 1, np.int64)
         self._path_r = np.zeros(max_depth + 1)
         self._path_first = np.zeros(max_depth + 1, np.bool_)
+        ex = self.exploration
+        ee_reward = spec.reward_max if ex.ee_reward is None else ex.ee_reward
         self._fparams = np.array([gamma, lam, max(spec.reward_range, 1.0) / (1.0 - gamma),
-                                  self.exploration.variance, self.exploration.novelty])
+                                  ex.variance, ex.novelty, float(ex.ee_visits), ee_reward,
+                                  ex.ee_uncertain, float(ex.ee_terminal)])
+        self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         self._snapshot: ForestSnapshot | None = None
         self.model_version: Any = None
 
@@ -343,6 +383,8 @@ class UCTPlanner:
         self._snapshot = snap
         self.model_version = version
         self._arrs = snap.arrays()
+        if self.exploration.ee_visits > 0:
+            self._ee = (visit_keys(snap.visit_states, *self._kp), snap.visit_counts)
         self._need = max(1, snap.n_trees * snap.max_leaf_size)
         self._counters[3] += 1  # every cached prediction is now stale
         self._counters[1] = 0  # so the pool can be reused from the start
@@ -382,7 +424,7 @@ class UCTPlanner:
                 self._stamp, self._rootcnt, self._cache, self._pool_v, self._pool_c, self._arrs,
                 self._snapshot.visit_states, self._snapshot.visit_start, self._snapshot.lows,
                 self._snapshot.highs, self._fparams, self._iparams(), self._counters,
-                self._path_sid, self._path_a, self._path_r, self._path_first)
+                self._path_sid, self._path_a, self._path_r, self._path_first, self._ee)
             total += int(done)
             if status == 1:
                 self._grow_states()

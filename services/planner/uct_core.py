@@ -18,8 +18,11 @@ from shared.description import EnvSpec
 
 OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": float,
                             "novelty": float, "lam": float, "max_depth": int,
-                            "slice_s": float, "history": int}
-EXPLORATIONS = ("greedy", "epsilon", "vanir")
+                            "slice_s": float, "history": int,
+                            "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
+                            "ee_terminal": bool}
+# "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
+EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 
 
 def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
@@ -28,6 +31,8 @@ def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
         if key not in OPTIONS:
             raise ValueError(f"planner.options.{key}: unknown option for uct "
                              f"(allowed: {', '.join(sorted(OPTIONS))})")
+        if OPTIONS[key] is bool and isinstance(value, str):
+            value = value.strip().lower() in {"1", "true", "yes", "on"}
         try:
             out[key] = OPTIONS[key](value)
         except (TypeError, ValueError):
@@ -50,6 +55,10 @@ class UCTCore:
             epsilon=opts.get("epsilon", 0.1) if kind == "epsilon" else 0.0,
             variance=opts.get("variance", 1.0 if kind == "vanir" else 0.0),
             novelty=opts.get("novelty", 3.0 if kind == "vanir" else 0.0),
+            ee_visits=opts.get("ee_visits", 1 if kind == "ee" else 0),
+            ee_reward=opts.get("ee_reward"),
+            ee_uncertain=opts.get("ee_uncertain", 0.0),
+            ee_terminal=opts.get("ee_terminal", False),
         )
         self.spec = spec
         self.budget = budget_rollouts

@@ -14,7 +14,9 @@ Inputs of a query: the state, the action one-hot, and for ``history`` k > 0 the 
 actions one-hot (most recent first).
 
 Novelty (TEXPLORE-VANIR) needs the real experience: ``visit_states`` are the distinct states
-where each action was taken, grouped by action: rows ``visit_start[a]:visit_start[a + 1]``.
+where each action was taken, grouped by action: rows ``visit_start[a]:visit_start[a + 1]``;
+``visit_counts`` (optional in :meth:`ForestSnapshot.from_dict`, ones when absent) says how
+many times each of those (state, action) pairs was experienced (explicit exploration).
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ _ARRAYS: dict[str, tuple[Any, int]] = {
     "visit_states": (np.float64, 2),
     "visit_start": (np.int64, 1),
 }
+# Optional arrays: absent from a dict, they take a default built from the others.
+_OPTIONAL: dict[str, tuple[Any, int]] = {"visit_counts": (np.int64, 1)}
 _INTS = ("dim", "num_actions", "history", "n_trees", "relative", "episodic", "num_experiences")
 
 
@@ -84,6 +88,12 @@ class ForestSnapshot:
     leaf_probs: np.ndarray
     visit_states: np.ndarray
     visit_start: np.ndarray
+    visit_counts: np.ndarray | None = None  # None: each visited pair counted once
+
+    def __post_init__(self) -> None:
+        if self.visit_counts is None:
+            object.__setattr__(self, "visit_counts",
+                               np.ones(self.visit_states.shape[0], dtype=np.int64))
 
     # -- sizes ----------------------------------------------------------------------------
 
@@ -118,7 +128,8 @@ class ForestSnapshot:
     # -- serialisation --------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, np.ndarray | int | float]:
-        d: dict[str, np.ndarray | int | float] = {k: getattr(self, k) for k in _ARRAYS}
+        d: dict[str, np.ndarray | int | float] = {k: getattr(self, k)
+                                                  for k in (*_ARRAYS, *_OPTIONAL)}
         for k in _INTS:
             d[k] = int(getattr(self, k))
         return d
@@ -138,6 +149,9 @@ class ForestSnapshot:
                 raise ValueError(f"{k} must be an integer, got {type(v).__name__}")
             ints[k] = int(v)
         arrs = {k: _array(k, d[k], dt, nd) for k, (dt, nd) in _ARRAYS.items()}
+        for k, (dt, nd) in _OPTIONAL.items():
+            if d.get(k) is not None:
+                arrs[k] = _array(k, d[k], dt, nd)
         snap = cls(**ints, **arrs)
         problem = snap._problem()
         if problem is not None:
@@ -207,6 +221,9 @@ class ForestSnapshot:
             return "visit_start must be non-decreasing offsets 0..len(visit_states), one per action"
         if not np.all(np.isfinite(self.visit_states)):
             return "visit_states must be finite"
+        vc = self.visit_counts
+        if vc is None or vc.shape != (self.visit_states.shape[0],) or np.any(vc < 1):
+            return "visit_counts must be one count >= 1 per row of visit_states"
         return None
 
     # -- inference (Python entry points over the jitted core) ------------------------------
@@ -384,6 +401,17 @@ def novelty_core(state, action, visit_states, visit_start, lows, highs):
         if d < best:
             best = d
     return best
+
+
+@nb.njit(cache=True)
+def visit_count_core(key, action, visit_keys, visit_start, visit_counts):
+    """How many times (a state with ``key``, ``action``) was experienced; ``visit_keys``
+    holds one key per row of ``visit_states`` (see the planner's ``state_key``)."""
+    n = 0
+    for q in range(visit_start[action], visit_start[action + 1]):
+        if visit_keys[q] == key:
+            n += visit_counts[q]
+    return n
 
 
 @nb.njit(cache=True)

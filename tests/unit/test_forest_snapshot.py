@@ -118,3 +118,20 @@ def test_from_dict_rejects_bad_data(model: TexploreModel) -> None:
     for reason, bad in cases.items():
         with pytest.raises(ValueError, match=re.escape(reason)):
             ForestSnapshot.from_dict(bad)
+
+
+def test_visit_counts_count_each_pair_and_are_optional(model: TexploreModel) -> None:
+    snap = model.snapshot()
+    raw_s, raw_a = np.array(model._raw["s"]), np.array(model._raw["a"])  # noqa: SLF001
+    assert snap.visit_counts.sum() == model.num_experiences
+    for a in range(snap.num_actions):
+        rows = snap.visit_states[snap.visit_start[a]:snap.visit_start[a + 1]]
+        counts = snap.visit_counts[snap.visit_start[a]:snap.visit_start[a + 1]]
+        for row, c in zip(rows[:5], counts[:5], strict=False):
+            assert c == np.sum((raw_a == a) & np.all(raw_s == row, axis=1))
+    d = snap.to_dict()
+    assert np.array_equal(ForestSnapshot.from_dict(d).visit_counts, snap.visit_counts)
+    old = {k: v for k, v in d.items() if k != "visit_counts"}  # an older learner's snapshot
+    assert np.all(ForestSnapshot.from_dict(old).visit_counts == 1)
+    with pytest.raises(ValueError, match="visit_counts"):
+        ForestSnapshot.from_dict(_broken(d, "visit_counts", d["visit_counts"][:-1]))

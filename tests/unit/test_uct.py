@@ -140,3 +140,33 @@ def test_choose_action() -> None:
     assert all(choose_action(q, rng) == 1 for _ in range(50))
     picks = np.bincount([choose_action(q, rng, epsilon=1.0) for _ in range(3000)], minlength=3)
     assert picks.min() > 850
+
+
+def test_explicit_exploration_is_optimistic_about_untried_pairs_only() -> None:
+    from services.planner.uct import Exploration
+
+    # The right action (1) was never taken at x = 1; everything else is known.
+    full = _exact_model()
+    model = TexploreModel(SPEC, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    model.add_batch([Transition(s, a, r, s2, t) for s, a, r, s2, t in zip(
+        full._raw["s"], full._raw["a"], full._raw["r"], full._raw["s2"],  # noqa: SLF001
+        full._raw["terminal"], strict=True) if not (s[0] == 1 and a == 1)])  # noqa: SLF001
+    snap = model.snapshot()
+    greedy = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1)
+    ee = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
+                    exploration=Exploration(ee_visits=1, ee_reward=20.0))
+    rmax = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
+                      exploration=Exploration(ee_visits=1, ee_terminal=True))
+    for p in (greedy, ee, rmax):
+        p.set_model(snap, 1)
+        p.plan([1], max_rollouts=3000)
+    assert ee.q_values([1])[1] >= 20.0 > greedy.q_values([1])[1]
+    assert int(np.argmax(ee.q_values([1]))) == 1
+    # R-Max style: the untried pair is worth reward max / (1 - gamma) and ends the rollout.
+    assert rmax.q_values([1])[1] == pytest.approx(SPEC.reward_max / (1 - GAMMA), rel=0.02)
+    # A pair tried fewer than ee_visits = 20 times is optimistic too; one tried more is not.
+    many = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
+                      exploration=Exploration(ee_visits=20, ee_reward=5.0))
+    many.set_model(snap, 1)
+    many.plan([2], max_rollouts=2000)
+    assert many.q_values([2]).min() >= 5.0  # x = 2: 10 tries each, fewer than 20

@@ -66,7 +66,8 @@ class TexploreModel:
         self._x = np.zeros((256, self.n_inputs))
         self._raw: dict[str, list[Any]] = {k: [] for k in ("s", "a", "r", "s2", "terminal", "h")}
         self._recent: list[int] = []  # the last actions taken, most recent first
-        self._visits: list[dict[bytes, np.ndarray]] = [{} for _ in range(self.num_actions)]
+        # per action: state bytes -> [state, times the action was taken there]
+        self._visits: list[dict[bytes, list[Any]]] = [{} for _ in range(self.num_actions)]
         self._flat_cache: dict[int, tuple[tuple[int, ...], tuple[np.ndarray, ...]]] = {}
         self.version = 0
 
@@ -110,7 +111,7 @@ class TexploreModel:
         for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
                         (s, a, float(t.r), s2, bool(t.terminal), h), strict=True):
             self._raw[k].append(v)
-        self._visits[a].setdefault((s + 0.0).tobytes(), s)
+        self._visits[a].setdefault((s + 0.0).tobytes(), [s, 0])[1] += 1
         if self.history:
             self._recent = [] if t.terminal else [a, *self._recent][: self.history]
         self.version += 1
@@ -202,7 +203,9 @@ class TexploreModel:
             return np.concatenate([p[k] for p in parts]).astype(dtype) if parts else \
                 np.empty(0, dtype)
 
-        visit_rows = [np.array(list(v.values())).reshape(-1, self.dim) for v in self._visits]
+        visit_rows = [np.array([e[0] for e in v.values()]).reshape(-1, self.dim)
+                      for v in self._visits]
+        visit_counts = np.array([e[1] for v in self._visits for e in v.values()], np.int64)
         return ForestSnapshot(
             dim=self.dim, num_actions=self.num_actions, history=self.history,
             n_trees=self.n_trees, relative=int(self.relative), episodic=int(self.spec.episodic),
@@ -215,6 +218,7 @@ class TexploreModel:
             leaf_values=cat(7, np.float64), leaf_probs=cat(8, np.float64),
             visit_states=np.concatenate(visit_rows) if self._n else np.empty((0, self.dim)),
             visit_start=np.r_[0, np.cumsum([r.shape[0] for r in visit_rows])].astype(np.int64),
+            visit_counts=visit_counts,
         )
 
     # -- checkpoints ----------------------------------------------------------------------
@@ -271,7 +275,7 @@ class TexploreModel:
                             (s[i], int(a[i]), float(r[i]), s2[i], bool(term[i]), h[i]),
                             strict=True):
                 self._raw[k].append(v)
-            self._visits[int(a[i])].setdefault((s[i] + 0.0).tobytes(), s[i].copy())
+            self._visits[int(a[i])].setdefault((s[i] + 0.0).tobytes(), [s[i].copy(), 0])[1] += 1
         self._n = n
         outs = [s2[:, f] - s[:, f] if self.relative else s2[:, f] for f in range(self.dim)]
         outs.append(r.astype(np.float64))
