@@ -58,15 +58,15 @@ class EnvService:
                  run_dir: str | None) -> None:
         self.env = env
         self.cfg = cfg
+        self.file_seeds: list[Any] = []
+        if cfg.seeds_file:  # checked before joining the bus, so a bad file stops us cleanly
+            from services.env.sdk import read_seeds
+
+            self.file_seeds = read_seeds(cfg.seeds_file, env.spec)
         self.rt = ServiceRuntime("env", cfg.id, run, bus, run_dir)
         self.spec = env.spec
         self.keys = self.rt.bus.keys
         self._ratelog = RateLimitedLog(self.rt.log)
-        self.file_seeds: list[Any] = []
-        if cfg.seeds_file:
-            from services.env.sdk import read_seeds
-
-            self.file_seeds = read_seeds(cfg.seeds_file, self.spec)
         self.description = Description(
             run=run, env_id=cfg.id, spec=self.spec, max_steps=cfg.max_steps, mode=cfg.mode,
             rate_hz=cfg.rate_hz if cfg.mode == "free" else None,
