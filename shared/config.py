@@ -11,7 +11,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from shared.keys import check_name
 
@@ -44,21 +51,83 @@ class BusConfig(Section):
     connect: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     listen: list[str] = Field(default_factory=list)
     connect_timeout_s: float = Field(default=10.0, gt=0, le=600)
-    # Optional TLS / user-password settings are passed through to zenoh as given.
-    tls_root_ca: str | None = None
-    tls_cert: str | None = None
-    tls_key: str | None = None
-    user: str | None = None
-    password: str | None = None
+    # TLS and user/password authentication (see docs/deployment.md).
+    tls_root_ca: str | None = Field(
+        default=None, description="CA certificate (PEM file) that signed the router's")
+    tls_cert: str | None = Field(
+        default=None, description="this service's certificate (PEM), for mutual TLS")
+    tls_key: str | None = Field(default=None, description="its private key (PEM), for mutual TLS")
+    user: str | None = Field(default=None, description="user name for zenoh user/password auth")
+    password: str | None = Field(
+        default=None, description="its password (prefer password_file; never commit one)")
+    password_file: str | None = Field(
+        default=None, description="file whose first line is the password")
 
     @field_validator("connect", "listen")
     @classmethod
     def _endpoints(cls, values: list[str]) -> list[str]:
         return [_check_endpoint(v) for v in values]
 
+    @model_validator(mode="after")
+    def _credentials(self) -> BusConfig:
+        _check_credentials(self.user, self.password, self.password_file)
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ValueError("tls_cert and tls_key go together (mutual TLS)")
+        return self
+
+
+def _check_credentials(user: str | None, password: str | None,
+                       password_file: str | None) -> None:
+    if password is not None and password_file is not None:
+        raise ValueError("give password or password_file, not both")
+    if user is None and (password is not None or password_file is not None):
+        raise ValueError("a password needs a user")
+    if user is not None and (not user or ":" in user):
+        raise ValueError(f"user {user!r} must be non-empty and contain no ':'")
+
+
+ROLES = ("env", "actor", "learner", "planner", "observer")
+
+
+class AclGrant(Section):
+    """Who may publish what: sessions matching a subject get the keys of their roles."""
+
+    roles: list[Literal["env", "actor", "learner", "planner", "observer"]] = Field(
+        min_length=1, description="env, actor, learner, planner, observer (read only)")
+    usernames: list[str] = Field(default_factory=list, description="zenoh user/password users")
+    cert_common_names: list[str] = Field(
+        default_factory=list, description="CN of the peer's TLS/QUIC certificate")
+
+    @model_validator(mode="after")
+    def _subject(self) -> AclGrant:
+        if not self.usernames and not self.cert_common_names:
+            raise ValueError("a grant needs usernames or cert_common_names")
+        return self
+
 
 class RouterConfig(Section):
+    """The zenoh router: endpoints, TLS, user/password auth and access control."""
+
     listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    connect: list[str] = Field(
+        default_factory=list, description="other routers to link to (one router per host)")
+    tls_cert: str | None = Field(
+        default=None, description="router certificate (PEM) for tls/ and quic/ endpoints")
+    tls_key: str | None = Field(default=None, description="its private key (PEM)")
+    tls_root_ca: str | None = Field(
+        default=None, description="CA (PEM) that signed the routers' certificates")
+    users_file: str | None = Field(
+        default=None, description="user:password lines; sessions must authenticate")
+    user: str | None = Field(
+        default=None, description="this router's user name towards the routers it connects to")
+    password: str | None = Field(default=None, description="(prefer password_file)")
+    password_file: str | None = Field(default=None, description="file holding that password")
+    acl: list[AclGrant] = Field(
+        default_factory=list,
+        description="access control: on when non-empty; anything not granted is denied")
+    zenoh: dict[str, Any] = Field(
+        default_factory=dict,
+        description="extra zenoh config, path = value, e.g. 'transport/link/tx/lease' = 10000")
 
     @field_validator("listen")
     @classmethod
@@ -66,6 +135,21 @@ class RouterConfig(Section):
         if not values:
             raise ValueError("a router needs at least one listen endpoint")
         return [_check_endpoint(v) for v in values]
+
+    @field_validator("connect")
+    @classmethod
+    def _connect(cls, values: list[str]) -> list[str]:
+        return [_check_endpoint(v) for v in values]
+
+    @model_validator(mode="after")
+    def _security(self) -> RouterConfig:
+        _check_credentials(self.user, self.password, self.password_file)
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ValueError("tls_cert and tls_key go together")
+        secure = [e for e in self.listen if e.split("/", 1)[0] in {"tls", "quic"}]
+        if secure and self.tls_cert is None:
+            raise ValueError(f"{secure[0]} needs tls_cert and tls_key")
+        return self
 
 
 class EnvConfig(Section):
@@ -98,6 +182,9 @@ class ActorConfig(Section):
         default=None, ge=1, description="budgeted mode: act after this many planning updates"
     )
     budget_timeout_s: float = Field(default=5.0, gt=0, le=3600)
+    wait_for_policy_s: float = Field(
+        default=30.0, ge=0, le=3600,
+        description="before the first tick, wait this long for a planner's first policy")
     fallback: Literal["random", "first"] = "random"
     epsilon: float = Field(default=0.0, ge=0.0, le=1.0)
     log_memory: int = Field(default=100_000, ge=100, description="experiences kept in memory")

@@ -227,6 +227,18 @@ class ActorLoop:
                 self.metrics.inc("ticks")
                 self.metrics.observe("decision_ms", (time.monotonic() - started) * 1e3)
 
+    def wait_for_first_policy(self) -> bool:
+        """Readiness, before control starts: a planner warming up (loading a model,
+        compiling) should not make the first actions fallbacks. Never called again."""
+        give_up = time.monotonic() + self.cfg.wait_for_policy_s
+        with self._cond:
+            while not self.table.rows and not self.stop.is_set():
+                remaining = give_up - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(min(remaining, 0.1))
+        return True
+
     def run_forever(self) -> None:
         if self.cfg.rollouts is None:
             self.run_realtime()

@@ -36,6 +36,7 @@ class PlannerService:
         self._root_seen = -1
         self.version = 0
         self.latest: Policy | None = None
+        self.latest_rows: Policy | None = None
 
     def start(self) -> bool:
         spec = fetch_description(self.rt, self.env_id)
@@ -49,13 +50,16 @@ class PlannerService:
         self.rt.bus.subscribe(keys.any("model"), ModelSnapshot, self._on_model)
         self.rt.bus.subscribe(keys.env_observation(self.env_id), Observation, self._on_obs,
                               check=observation_check(spec))
-        self.rt.bus.queryable(keys.policy(self.cfg.id),
-                              lambda _p: [self.latest] if self.latest else [])
+        self.rt.bus.queryable(keys.policy(self.cfg.id), self._newest_policies)
         started = time.monotonic()
         for snap in self.rt.bus.get(f"{keys.root}/model/*", ModelSnapshot, timeout_s=2.0):
             self._on_model(snap)  # a restarted planner starts from the newest model
         self.rt.metrics.set("model_fetch_s", round(time.monotonic() - started, 4))
         return True
+
+    def _newest_policies(self, _params: dict[str, str]) -> list[Policy]:
+        """For late joiners: the newest full table, then the newest partial rows."""
+        return [p for p in (self.latest, self.latest_rows) if p is not None]
 
     def _on_model(self, snap: ModelSnapshot) -> None:
         with self._lock:
@@ -115,7 +119,9 @@ class PlannerService:
             )
             self.policy_pub.put(msg)
             if rows.full:
-                self.latest = msg
+                self.latest, self.latest_rows = msg, None
+            else:
+                self.latest_rows = msg
             self.rt.metrics.inc("policies_published")
             if not first_policy_logged:
                 first_policy_logged = True

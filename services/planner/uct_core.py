@@ -18,7 +18,7 @@ from shared.description import EnvSpec
 
 OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": float,
                             "novelty": float, "lam": float, "max_depth": int,
-                            "slice_s": float, "history": int,
+                            "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
                             "ee_terminal": bool}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
@@ -71,6 +71,11 @@ class UCTCore:
         self._done_here = 0
         self._updates = 0
         self._has_root = False
+        # Successor rows are exact only when every feature is discrete (continuous
+        # features are binned in the search tree, the actor looks up exact states).
+        history = opts.get("history", 0)
+        self.neighbours = (opts.get("neighbours", 32)
+                           if all(f.discrete for f in spec.features) and not history else 0)
 
     @property
     def updates(self) -> int:
@@ -107,5 +112,19 @@ class UCTCore:
             done = self.planner.plan(root, deadline_s=deadline)
         self._done_here += done
         self._updates += done
-        return PolicyRows(root[None, :].copy(), self.planner.q_values(root)[None, :],
-                          full=False, complete=False, rollouts=self._done_here)
+        states, q = root[None, :].copy(), self.planner.q_values(root)[None, :]
+        if self.neighbours and self.budget is None:
+            # Real time: also the most-visited states of the search tree, which include
+            # the root's likely successors, so the actor holds values for its next state
+            # before the planner has seen it.
+            extra_s, extra_q = self._most_visited(self.neighbours)
+            states, q = np.vstack([states, extra_s]), np.vstack([q, extra_q])
+        return PolicyRows(states, q, full=False, complete=False, rollouts=self._done_here)
+
+    def _most_visited(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        n = self.planner.num_states
+        visits = self.planner._ns[:n]  # noqa: SLF001 - read-only view of the search tree
+        top = np.argsort(visits)[::-1][:k]
+        dim = self.spec.dim
+        return (self.planner._states[top, :dim].copy(),  # noqa: SLF001
+                self.planner._q[top].copy())  # noqa: SLF001
