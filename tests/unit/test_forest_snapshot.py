@@ -135,3 +135,21 @@ def test_visit_counts_count_each_pair_and_are_optional(model: TexploreModel) -> 
     assert np.all(ForestSnapshot.from_dict(old).visit_counts == 1)
     with pytest.raises(ValueError, match="visit_counts"):
         ForestSnapshot.from_dict(_broken(d, "visit_counts", d["visit_counts"][:-1]))
+
+
+def test_incremental_snapshot_equals_a_fresh_flattening() -> None:
+    env = Taxi(seed=9)
+    s, _ = env.reset()
+    rng = np.random.default_rng(9)
+    m = TexploreModel(env.spec, seed=2)
+    for k in range(400):
+        a = int(rng.integers(6))
+        s2, r, term, _, _ = env.step(a)
+        m.add(Transition(s, a, r, s2, term))
+        s = s2 if not term else env.reset()[0]
+        if k % 7 == 0 or k > 380:
+            inc = m.snapshot().to_dict()
+            m._flat_cache.clear()  # noqa: SLF001 - force a full flattening
+            fresh = m.snapshot().to_dict()
+            for key, v in fresh.items():
+                assert np.array_equal(np.asarray(inc[key]), np.asarray(v)), (k, key)

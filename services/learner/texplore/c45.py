@@ -263,6 +263,10 @@ class C45Tree:
         self.rng_state = new_rng_state(rng if rng is not None else np.random.default_rng())
         self.root: Node | None = None
         self.version = 0  # bumped whenever the tree's predictions may have changed
+        # bumped when the nodes or a leaf's set of classes change; between bumps only the
+        # counts of the leaves listed in ``dirty_leaves`` changed (for incremental flattening)
+        self.shape_version = 0
+        self.dirty_leaves: list[Node] = []
         self.rebuilds = 0
 
     @property
@@ -298,7 +302,12 @@ class C45Tree:
         idx = np.asarray(idx, dtype=np.int64)
         self.root = self._build(idx, x, y) if idx.size else None
         self.version += 1
+        self._shape_changed()
         self.rebuilds += 1
+
+    def _shape_changed(self) -> None:
+        self.shape_version += 1
+        self.dirty_leaves = []
 
     def add(self, i: int, x: np.ndarray, y: np.ndarray) -> bool:
         """Absorb row ``i``; returns whether any part of the tree was rebuilt.
@@ -326,24 +335,31 @@ class C45Tree:
         leaf = path[-1]
         if not small and leaf.prob_of(cls) >= REBUILD_BELOW:
             # Right enough: only the leaf's counts change.
-            self._count_into(leaf, cls)
+            if self._count_into(leaf, cls):
+                self.dirty_leaves.append(leaf)
+            else:
+                self._shape_changed()
             self.version += 1
             return False
         self._rebuild_path(path, x, y)
         self.version += 1
+        self._shape_changed()
         self.rebuilds += 1
         return True
 
     @staticmethod
-    def _count_into(leaf: Node, cls: int) -> None:
+    def _count_into(leaf: Node, cls: int) -> bool:
+        """Count ``cls`` into ``leaf``; False when it is a new class there."""
         where = np.nonzero(leaf.classes == cls)[0]
         if where.size:
             leaf.counts = leaf.counts.copy()
             leaf.counts[where[0]] += 1
+            return True
         else:
             order = np.argsort(np.r_[leaf.classes, cls], kind="stable")
             leaf.classes = np.r_[leaf.classes, cls][order]
             leaf.counts = np.r_[leaf.counts, 1][order]
+            return False
 
     def _rebuild_path(self, path: list[Node], x: np.ndarray, y: np.ndarray) -> None:
         parent: Node | None = None

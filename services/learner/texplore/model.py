@@ -68,7 +68,7 @@ class TexploreModel:
         self._recent: list[int] = []  # the last actions taken, most recent first
         # per action: state bytes -> [state, times the action was taken there]
         self._visits: list[dict[bytes, list[Any]]] = [{} for _ in range(self.num_actions)]
-        self._flat_cache: dict[int, tuple[tuple[int, ...], tuple[np.ndarray, ...]]] = {}
+        self._flat_cache: dict[int, tuple[int, tuple[np.ndarray, ...], dict[int, int]]] = {}
         self.version = 0
 
     # -- learning -------------------------------------------------------------------------
@@ -146,10 +146,17 @@ class TexploreModel:
     # -- snapshot -------------------------------------------------------------------------
 
     def _flat_tree(self, key: int, tree: C45Tree, class_values: np.ndarray) -> tuple:
+        """A tree's flat arrays; an unchanged shape only refreshes its dirty leaves' probs
+        (the cached arrays are private: :meth:`snapshot` concatenates copies)."""
         cached = self._flat_cache.get(key)
-        stamp = (tree.version, class_values.size)
-        if cached is not None and cached[0] == stamp:
-            return cached[1]
+        if cached is not None and cached[0] == tree.shape_version:
+            flat, where = cached[1], cached[2]
+            probs = flat[8]
+            for n in tree.dirty_leaves:
+                q0 = where[id(n)]
+                probs[q0:q0 + n.counts.size] = n.counts / n.counts.sum()
+            tree.dirty_leaves = []
+            return flat
         nodes = tree.nodes_preorder()
         pos = {id(n): k for k, n in enumerate(nodes)}
         m = len(nodes)
@@ -160,8 +167,10 @@ class TexploreModel:
         fal = np.full(m, -1, np.int32)
         leaf = np.full(m, -1, np.int32)
         starts, vals, probs = [0], [], []
+        where: dict[int, int] = {}  # id(leaf node) -> its first outcome's offset
         for k, n in enumerate(nodes):
             if n.is_leaf:
+                where[id(n)] = starts[-1]
                 leaf[k] = len(starts) - 1
                 vals.append(class_values[n.classes])
                 probs.append(n.counts / n.counts.sum())
@@ -172,7 +181,8 @@ class TexploreModel:
         flat = (feat, kind, thr, tru, fal, leaf, np.array(starts, np.int64),
                 np.concatenate(vals) if vals else np.empty(0),
                 np.concatenate(probs) if probs else np.empty(0))
-        self._flat_cache[key] = (stamp, flat)
+        self._flat_cache[key] = (tree.shape_version, flat, where)
+        tree.dirty_leaves = []
         return flat
 
     def snapshot(self) -> ForestSnapshot:
