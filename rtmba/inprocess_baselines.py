@@ -6,19 +6,27 @@ absorbs the transition. Episodes are capped at ``max_steps`` (a capped episode i
 terminal; SARSA is told the episode ended so it bootstraps instead of pairing across it).
 
     python -m rtmba.inprocess_baselines --agent qlearning --env taxi --seeds 1 2 3 \
-        --episodes 300
+        --episodes 300 [--out DIR]
+
+Prints, per seed and across seeds, the mean return in the reference's episode windows and
+the cumulative reward over the env's time-constrained lifetime; on Taxi also the reference
+figures, and whether each lies inside our 95% prediction interval for one more seed (the
+reference is a single seed). ``--out`` also writes results.csv, summary.md and the curve
+PNG, as the experiment harness does.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from rtmba.summary import LIFETIMES, Run, lifetime_reward, t_critical
 from services.env.base import Environment
 from services.env.registry import make_env
 from shared.description import EnvSpec
@@ -89,6 +97,16 @@ def window_means(returns: Sequence[float]) -> dict[str, float]:
     return out
 
 
+def prediction_interval(values: Sequence[float]) -> tuple[float, float] | None:
+    """95% interval for one more seed's value: mean +- t sd sqrt(1 + 1/n)."""
+    n = len(values)
+    if n < 2:
+        return None
+    mean, sd = float(np.mean(values)), float(np.std(values, ddof=1))
+    half = t_critical(n - 1) * sd * math.sqrt(1 + 1 / n)
+    return mean - half, mean + half
+
+
 def _parse_options(items: Sequence[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
@@ -112,28 +130,59 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--max-steps", type=int, default=1000)
+    p.add_argument("--out", metavar="DIR", help="also write results.csv, summary.md, PNG")
     args = p.parse_args(argv)
     env_opts = dict(o.split("=", 1) for o in args.env_opt)
     agent_opts = _parse_options(args.opt)
     per_seed: dict[str, Any] = {}
+    runs: list[Run] = []
+    life = LIFETIMES.get(args.env)
     for seed in args.seeds:
         env = make_env(args.env, env_opts, seed)
         agent = make_baseline(args.agent, env.spec, seed=seed, **agent_opts)
         t0 = time.perf_counter()
         results = run_episodes(env, agent, args.episodes, args.max_steps, seed)
         returns = [r for r, _ in results]
-        per_seed[str(seed)] = {"windows": window_means(returns),
-                               "steps": int(sum(n for _, n in results)),
+        steps = [n for _, n in results]
+        runs.append(Run(args.agent, args.env, seed, returns, steps, [0.0] * len(steps)))
+        per_seed[str(seed)] = {"windows": window_means(returns), "steps": int(sum(steps)),
                                "seconds": round(time.perf_counter() - t0, 1)}
+        if life is not None:
+            per_seed[str(seed)]["lifetime"] = round(lifetime_reward(returns, steps, life), 1)
     keys = list(next(iter(per_seed.values()))["windows"])
     mean = {k: round(float(np.mean([v["windows"][k] for v in per_seed.values()])), 1)
             for k in keys}
     result: dict[str, Any] = {"agent": args.agent, "env": args.env, "options": agent_opts,
                               "seeds": per_seed, "mean": mean}
-    if args.env == "taxi" and not env_opts:
+    if life is not None:
+        result["lifetime_steps"] = life
+        result["lifetime_mean"] = round(float(np.mean([v["lifetime"]
+                                                       for v in per_seed.values()])), 1)
+    if args.env == "taxi" and not env_opts and args.max_steps == 1000:
         ref = REFERENCE_TAXI.get(args.agent)
         if ref is not None:
             result["reference"] = {k: v for k, v in ref.items() if k in mean}
+            inside = {}
+            for k, v in result["reference"].items():
+                pi = prediction_interval([s["windows"][k] for s in per_seed.values()])
+                if pi is not None:
+                    inside[k] = {"interval": [round(pi[0], 1), round(pi[1], 1)],
+                                 "reference_inside": bool(pi[0] <= v <= pi[1])}
+            result["reference_vs_prediction_interval"] = inside
+    if args.out:
+        from pathlib import Path
+
+        from rtmba.plots import load_reference, plot_all, reference_table
+        from rtmba.summary import write_results, write_summary
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_results(out / "results.csv", runs)
+        ref_data = load_reference() if args.max_steps == 1000 else None
+        write_summary(out / "summary.md", runs,
+                      reference=reference_table(ref_data) if ref_data else None,
+                      preamble=[f"In-process {args.agent} (no bus), options {agent_opts}.", ""])
+        plot_all(runs, out, ref_data)
     print(json.dumps(result, indent=2))
     return 0
 

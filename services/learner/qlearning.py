@@ -198,6 +198,7 @@ class QLearningAgent:
 
     name = "qlearning"
     is_model_free = True
+    publishes_policy = True  # no planner: its Q rows go straight to the actor
 
     def __init__(self, spec: EnvSpec, alpha: float = 0.3, gamma: float = 0.99,
                  epsilon: float = 0.1, nstates: int | Sequence[int] | None = None,
@@ -309,3 +310,18 @@ class QLearningAgent:
             assert self.tiles is not None
             self.tiles.load_state_dict(d)
         self.updates = int(d["updates"])
+
+
+def policy_rows(agent: Any, current: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rows a learner service publishes for a policy-publishing agent: the states it
+    touched since the last call plus ``current`` (the actor's state(s), one or many rows;
+    always included, since with bins or tiles an update moves states it did not touch),
+    deduplicated, with their action values. Returns (states (k, dim), q (k, A))."""
+    dim = agent.spec.dim
+    parts = [agent.touched_states().reshape(-1, dim)]
+    if current is not None:
+        parts.append(np.asarray(current, dtype=np.float64).reshape(-1, dim))
+    states = np.concatenate(parts) + 0.0
+    if states.shape[0] > 1:
+        states = np.unique(states, axis=0)
+    return states, agent.q_values(states)

@@ -48,6 +48,7 @@ class SarsaLambdaAgent:
 
     name = "sarsa"
     is_model_free = True
+    publishes_policy = True  # no planner: its Q rows go straight to the actor
 
     def __init__(self, spec: EnvSpec, alpha: float = 0.3, gamma: float = 0.99,
                  lam: float = 0.9, epsilon: float = 0.1, tilings: int = 10,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from services.learner.exploration import boltzmann_probs, explore
-from services.learner.qlearning import QLearningAgent
+from services.learner.qlearning import QLearningAgent, policy_rows
 from shared.codec import decode, encode
 from shared.description import EnvSpec, FeatureSpec
 from shared.transition import Transition
@@ -151,3 +151,13 @@ def test_explore() -> None:
     assert explore(np.array([1e6, 0.0]), rng, "boltzmann", tau=0.01) == 0  # no overflow
     with pytest.raises(ValueError):
         explore(q, rng, "softmax")
+
+
+def test_policy_rows() -> None:
+    agent = QLearningAgent(CHAIN)
+    agent.absorb([tr(0, 1, -1.0, 1), tr(1, 1, -1.0, 2)])
+    states, q = policy_rows(agent, s(2))
+    assert states[:, 0].tolist() == [0.0, 1.0, 2.0]
+    assert q.tolist() == [[0.0, -0.3], [0.0, -0.3], [0.0, 0.0]]
+    states, q = policy_rows(agent, s(1))  # nothing touched since: just the current state
+    assert states.tolist() == [[1.0]] and q.shape == (1, 2)
