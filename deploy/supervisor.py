@@ -95,9 +95,14 @@ class Supervisor:
         self.config_path.write_text(dump(config))
         base = [sys.executable, "-m", "rtmba"]
         common = ["--config", str(self.config_path), "--run-dir", str(run_dir)]
+        from rtmba.cli import AGENT_PLANNERS
+
+        # Model-free agents publish their policy from the learner: no planner runs.
+        self.services = [n for n in SERVICE_ORDER
+                         if n != "planner" or AGENT_PLANNERS.get(config.learner.agent)]
         self.children = {
             name: Child(name, [*base, name, *common], run_dir / "logs" / f"{name}.log")
-            for name in SERVICE_ORDER
+            for name in self.services
         }
         self.children["router"].command = [*base, "router", "--config", str(self.config_path)]
         self.episode_rows_seen = 0
@@ -182,7 +187,7 @@ class Supervisor:
     def start(self) -> None:
         self.children["router"].start()
         self._wait_for_router()
-        for name in SERVICE_ORDER[1:]:
+        for name in self.services[1:]:
             self.children[name].start()
         self.write_services()
 
@@ -211,7 +216,8 @@ class Supervisor:
 
     def stop_all(self, grace_s: float = 5.0) -> None:
         # Actor first so nothing acts on a half-stopped system; router last.
-        order = ["actor", "planner", "learner", "env", "router"]
+        order = [n for n in ("actor", "planner", "learner", "env", "router")
+                 if n in self.children]
         for name in order:
             c = self.children[name]
             if c.alive():
@@ -271,7 +277,7 @@ class Supervisor:
 
     def write_metrics(self) -> dict[str, Any]:
         services: dict[str, Any] = {}
-        for name in SERVICE_ORDER:
+        for name in self.services:
             path = self.run_dir / "metrics" / f"{name}.json"
             data: dict[str, Any] = {}
             if path.exists():
@@ -359,7 +365,7 @@ def resume_from_args(args: argparse.Namespace) -> int:
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    from rtmba.cli import AGENT_PLANNERS, user_env_options
+    from rtmba.cli import AGENT_EXPLORATION, AGENT_PLANNERS, user_env_options
     from services.env.registry import make_env
 
     if getattr(args, "resume", None):
@@ -374,7 +380,10 @@ def run_from_args(args: argparse.Namespace) -> int:
     name = args.name or re.sub(r"[^A-Za-z0-9_.\-]", "-", run_dir.name)[-64:] or "run"
     o: dict[str, Any] = {
         "run.name": name, "run.dir": str(run_dir.resolve()), "run.agent": agent,
-        "env.name": env_name, "learner.agent": agent, "planner.algorithm": AGENT_PLANNERS[agent],
+        "env.name": env_name, "learner.agent": agent,
+        "planner.algorithm": AGENT_PLANNERS[agent] or base.planner.algorithm,
+        "actor.exploration": args.exploration or (
+            AGENT_EXPLORATION[agent] if base.actor.exploration == "greedy" else None),
         "run.episodes": args.episodes, "env.episodes": args.episodes or base.run.episodes,
         "actor.rate_hz": args.rate, "actor.rollouts": args.rollouts,
         "env.max_steps": args.max_steps, "env.mode": args.env_mode, "env.rate_hz": args.env_rate,

@@ -10,7 +10,13 @@ from typing import Any
 
 from shared.config import Config, ConfigError, load
 
-AGENT_PLANNERS = {"rmax": "value_iteration", "texplore": "uct"}
+# The planner each agent uses; None: the learner publishes the policy itself.
+AGENT_PLANNERS: dict[str, str | None] = {"rmax": "value_iteration", "texplore": "uct",
+                                         "qlearning": None, "sarsa": None, "dyna": None}
+# How the actor explores for each agent (ALGORITHMS.md): the model-based agents explore
+# through their models, the model-free ones epsilon-greedy 0.1.
+AGENT_EXPLORATION = {"rmax": "greedy", "texplore": "greedy", "qlearning": "epsilon",
+                     "sarsa": "epsilon", "dyna": "epsilon"}
 
 
 def _key_value(text: str) -> tuple[str, str]:
@@ -91,7 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "package.module:factory, or gym:ID")
     run.add_argument("--env-opt", action="append", type=_key_value, default=[],
                      metavar="KEY=VALUE", help="environment option, e.g. deterministic=true")
-    run.add_argument("--agent", choices=sorted(AGENT_PLANNERS), help="agent (default rmax)")
+    run.add_argument("--agent", choices=sorted(AGENT_PLANNERS),
+                     help="agent (default rmax); qlearning, sarsa and dyna run no planner")
+    run.add_argument("--exploration", choices=["greedy", "epsilon", "boltzmann"],
+                     help="how the actor picks actions (default: the agent's own)")
     run.add_argument("--episodes", type=_positive_int, help="stop after this many episodes")
     run.add_argument("--seed", type=int, help="random seed for every service")
     timing = run.add_mutually_exclusive_group()
@@ -161,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(planner)
     planner.add_argument("--id")
     planner.add_argument("--env-id")
-    planner.add_argument("--algorithm", choices=sorted(set(AGENT_PLANNERS.values())))
+    planner.add_argument("--algorithm",
+                         choices=sorted({p for p in AGENT_PLANNERS.values() if p}))
     planner.add_argument("--seed", type=int)
     return parser
 

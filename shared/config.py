@@ -22,6 +22,8 @@ from pydantic import (
 
 from shared.keys import check_name
 
+AgentName = Literal["rmax", "texplore", "qlearning", "sarsa", "dyna"]
+
 
 class ConfigError(ValueError):
     """A configuration a person must fix; the message says which key and why."""
@@ -186,7 +188,11 @@ class ActorConfig(Section):
         default=30.0, ge=0, le=3600,
         description="before the first tick, wait this long for a planner's first policy")
     fallback: Literal["random", "first"] = "random"
-    epsilon: float = Field(default=0.0, ge=0.0, le=1.0)
+    exploration: Literal["greedy", "epsilon", "boltzmann"] = Field(
+        default="greedy", description="how the actor picks from the action values it holds")
+    epsilon: float = Field(default=0.1, ge=0.0, le=1.0,
+                           description="epsilon-greedy: chance of a uniform action")
+    tau: float = Field(default=0.2, gt=0.0, le=1e6, description="Boltzmann temperature")
     log_memory: int = Field(default=100_000, ge=100, description="experiences kept in memory")
     seed: int = 0
     spin_us: float = Field(default=200.0, ge=0, le=10_000, description="final busy-wait")
@@ -204,7 +210,7 @@ class ActorConfig(Section):
 
 class LearnerConfig(Section):
     id: str = "learner0"
-    agent: Literal["rmax", "texplore"] = "rmax"
+    agent: AgentName = "rmax"
     known_count: int = Field(default=5, ge=1, le=10_000)
     checkpoint_every_s: float = Field(default=2.0, gt=0, le=3600)
     seed: int = 0
@@ -233,7 +239,7 @@ class PlannerConfig(Section):
 class RunConfig(Section):
     name: str = "default"
     dir: str | None = None
-    agent: Literal["rmax", "texplore"] = "rmax"
+    agent: AgentName = "rmax"
     episodes: int = Field(default=100, ge=1)
     seed: int = 0
     timeout_s: float | None = Field(default=None, gt=0, description="stop the run after this")

@@ -24,6 +24,7 @@ import numpy as np
 from services.actor.clock import sleep_until
 from services.actor.experience_log import ExperienceLog
 from services.actor.policy_table import PolicyTable, Row
+from services.learner.exploration import explore
 from shared.config import ActorConfig
 from shared.messages import Action, Observation, Policy
 from shared.metrics import Metrics
@@ -116,6 +117,15 @@ class ActorLoop:
         best = np.flatnonzero(q >= q.max() - 1e-12)
         return int(best[0] if len(best) == 1 else self.rng.choice(best))
 
+    def _choose(self, q: np.ndarray) -> int:
+        kind = self.cfg.exploration
+        if kind == "greedy":
+            return self._greedy(q)
+        choice = explore(q, self.rng, kind, self.cfg.epsilon, self.cfg.tau)
+        if q[choice] < q.max():
+            self.metrics.inc("exploratory_actions")
+        return choice
+
     def _fallback(self) -> int:
         if self.cfg.fallback == "first":
             return 0
@@ -129,10 +139,7 @@ class ActorLoop:
                 choice, fallback = self._fallback(), True
                 self.metrics.inc("fallback_actions")
             else:
-                choice, fallback = self._greedy(row.q), False
-                if self.cfg.epsilon > 0 and self.rng.random() < self.cfg.epsilon:
-                    choice = int(self.rng.integers(self.num_actions))
-                    self.metrics.inc("exploratory_actions")
+                choice, fallback = self._choose(row.q), False
                 self.metrics.observe("policy_age_ms", (time.monotonic() - row.received) * 1e3)
                 self.metrics.set("last_model_version", row.model_version)
             action = Action(

@@ -15,14 +15,17 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+
 from services.actor.experience_log import ExperienceLog
 from services.actor.service import fetch_description
-from services.learner.agents import make_agent
+from services.learner.agents import make_agent, publishes_policy
 from shared.config import BusConfig, LearnerConfig
-from shared.messages import Experience, ExperienceBatch, ModelSnapshot
+from shared.description import EnvSpec
+from shared.messages import Experience, ExperienceBatch, ModelSnapshot, Observation, Policy
 from shared.service import ServiceRuntime
 from shared.transition import Transition
-from shared.validation import experience_check, experience_to_transition
+from shared.validation import experience_check, experience_to_transition, observation_check
 
 GAP_RETRY_S = 0.5
 
@@ -57,6 +60,9 @@ class LearnerService:
                                         memory=1000)
         restored = self._restore()
         keys = self.rt.bus.keys
+        self.policy_mode = publishes_policy(self.agent)
+        if self.policy_mode:
+            self._start_policy_mode(spec)
         self.model_pub = self.rt.bus.publisher(keys.model(self.cfg.id), drop_when_congested=False)
         self.rt.bus.subscribe(keys.any("experience"), Experience, self._on_experience,
                               check=experience_check(spec))
@@ -64,8 +70,48 @@ class LearnerService:
                               lambda _p: [self.latest] if self.latest else [])
         if not restored:
             self._learn_seeds()
-        self._publish(changed=True)
+        if not self.policy_mode:
+            self._publish(changed=True)
         return True
+
+    # -- model-free agents: the learner is also the planner ---------------------------
+
+    def _start_policy_mode(self, spec: EnvSpec) -> None:
+        keys = self.rt.bus.keys
+        self._root: Observation | None = None
+        self._root_answered = -1
+        self.policy_version = 0
+        self.latest_policy: Policy | None = None
+        self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
+                                                drop_when_congested=False)
+        self.rt.bus.subscribe(keys.env_observation(self.env_id), Observation, self._on_root,
+                              check=observation_check(spec))
+        self.rt.bus.queryable(keys.policy(self.cfg.id),
+                              lambda _p: [self.latest_policy] if self.latest_policy else [])
+
+    def _on_root(self, obs: Observation) -> None:
+        if not (obs.terminated or obs.truncated):
+            self._root = obs
+            self._wake.set()
+
+    def _publish_policy(self, learned: bool) -> None:
+        root = self._root
+        states = self.agent.touched_states() if learned else np.zeros((0, self.spec.dim))
+        if root is not None and (learned or root.seq != self._root_answered):
+            states = np.vstack([states, np.asarray(root.state, dtype=np.float64)[None, :]])
+            self._root_answered = root.seq
+        if len(states) == 0:
+            return
+        self.policy_version += 1
+        self.latest_policy = Policy(
+            run=self.run_name, planner_id=self.cfg.id, version=self.policy_version,
+            model_version=self.policy_version, experience_seq=max(self.contiguous.values(),
+                                                                  default=-1),
+            root_seq=root.seq if root is not None else -1, rollouts=1, complete=True,
+            states=states, q=self.agent.q_values(states), t=time.time(),
+        )
+        self.policy_pub.put(self.latest_policy)
+        self.rt.metrics.inc("policies_published")
 
     def _restore(self) -> bool:
         if self.checkpoint.next_seq == 0:
@@ -193,8 +239,13 @@ class LearnerService:
             if ready:
                 started = time.perf_counter()
                 changed = self._learn([r for r in ready])
-                self._publish(changed)
+                if self.policy_mode:
+                    self._publish_policy(learned=True)
+                else:
+                    self._publish(changed)
                 self.rt.metrics.observe("publish_ms", (time.perf_counter() - started) * 1e3)
+            elif self.policy_mode:
+                self._publish_policy(learned=False)
             if time.monotonic() - last_check > 5.0:
                 last_check = time.monotonic()
                 self._ask_tail()
