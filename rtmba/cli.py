@@ -91,6 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    sub.add_parser("experiment", add_help=False,
+                   help="run an agents x envs x seeds matrix (rtmba experiment --help)")
+    sub.add_parser("plot", add_help=False,
+                   help="learning curves from run directories (rtmba plot --help)")
     run = sub.add_parser("run", help="start a router and all four services; run N episodes")
     run.add_argument("--config", help="TOML configuration file; flags override it")
     run.add_argument("--env", help="environment: a built-in name (taxi), "
@@ -255,6 +259,16 @@ def run_service(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # The harness commands have their own parsers.
+    if argv and argv[0] == "experiment":
+        from rtmba.experiment import main as experiment_main
+
+        return experiment_main(argv[1:])
+    if argv and argv[0] == "plot":
+        from rtmba.plots import main as plot_main
+
+        return plot_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

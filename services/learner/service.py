@@ -28,6 +28,7 @@ from shared.transition import Transition
 from shared.validation import experience_check, experience_to_transition, observation_check
 
 GAP_RETRY_S = 0.5
+TOUCHED_EVERY_S = 0.2
 
 
 class LearnerService:
@@ -80,6 +81,7 @@ class LearnerService:
         keys = self.rt.bus.keys
         self._root: Observation | None = None
         self._root_answered = -1
+        self._touched_sent = 0.0
         self.policy_version = 0
         self.latest_policy: Policy | None = None
         self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
@@ -96,7 +98,13 @@ class LearnerService:
 
     def _publish_policy(self, learned: bool) -> None:
         root = self._root
-        states = self.agent.touched_states() if learned else np.zeros((0, self.spec.dim))
+        states = np.zeros((0, self.spec.dim))
+        now = time.monotonic()
+        # Changed rows go out at most every TOUCHED_EVERY_S (Dyna changes ~1000 a step);
+        # the current state's row goes out every time.
+        if learned and now - self._touched_sent >= TOUCHED_EVERY_S:
+            states = self.agent.touched_states()
+            self._touched_sent = now
         if root is not None and (learned or root.seq != self._root_answered):
             states = np.vstack([states, np.asarray(root.state, dtype=np.float64)[None, :]])
             self._root_answered = root.seq
@@ -200,7 +208,20 @@ class LearnerService:
                 "s": exp.s, "a": exp.a, "r": exp.r, "s2": exp.s2, "terminal": exp.terminal,
             })
         started = time.perf_counter()
-        changed = self.agent.absorb(batch)
+        end_episode = getattr(self.agent, "end_episode", None)
+        if end_episode is not None:
+            # SARSA pairs each experience with the next one's action: an episode cut by
+            # the step cap must be closed explicitly.
+            changed, part = False, []
+            for (exp, _, _), t in zip(items, batch, strict=True):
+                part.append(t)
+                if exp.truncated:
+                    changed |= self.agent.absorb(part)
+                    changed |= bool(end_episode())
+                    part = []
+            changed |= self.agent.absorb(part) if part else False
+        else:
+            changed = self.agent.absorb(batch)
         self.rt.metrics.observe("update_ms", (time.perf_counter() - started) * 1e3)
         self.rt.metrics.inc("learned", len(batch))
         self.rt.metrics.inc("updates")
