@@ -23,7 +23,7 @@ import tomli_w
 
 HERE = Path(__file__).resolve().parent
 CERT_SCRIPT = HERE / "make-test-certs.sh"
-USERS = {"robot": ["env", "actor", "brain-router"], "brain": ["learner", "planner"]}
+USERS = {"robot": ["env", "actor", "brain-router", "observer"], "brain": ["learner", "planner"]}
 FILES = {"robot": ["router", "env", "actor"], "brain": ["router", "learner", "planner"]}
 
 
