@@ -155,14 +155,19 @@ class RouterConfig(Section):
 
 
 class EnvConfig(Section):
-    id: str = "env0"
-    name: str = "taxi"
-    options: dict[str, str] = Field(default_factory=dict)
-    mode: Literal["lockstep", "free"] = "lockstep"
+    """The environment service."""
+
+    id: str = Field(default="env0", description="env id: the key chunk env/<id>/")
+    name: str = Field(default="taxi", description="built-in name, package.module:factory or gym:ID")
+    options: dict[str, str] = Field(default_factory=dict,
+                                    description="env options, as --env-opt key=value")
+    mode: Literal["lockstep", "free"] = Field(
+        default="lockstep", description="step on each answer, or at rate_hz with the newest")
     rate_hz: float = Field(default=10.0, gt=0, le=10_000, description="free-running step rate")
-    max_steps: int = Field(default=1000, ge=1, le=10_000_000)
+    max_steps: int = Field(default=1000, ge=1, le=10_000_000,
+                           description="per-episode step cap, a non-terminal end")
     episodes: int | None = Field(default=None, ge=1, description="stop after this many")
-    seed: int = 0
+    seed: int = Field(default=0, description="episode e starts from seed * 1000003 + e")
     lockstep_timeout_s: float = Field(
         default=1.0, gt=0, le=3600, description="re-publish the observation if no action"
     )
@@ -177,24 +182,29 @@ class EnvConfig(Section):
 
 
 class ActorConfig(Section):
-    id: str = "actor0"
-    env_id: str = "env0"
-    rate_hz: float = Field(default=10.0, gt=0, le=2000)
+    """The control loop."""
+
+    id: str = Field(default="actor0", description="actor id: the key chunk experience/<id>")
+    env_id: str = Field(default="env0", description="the env it acts in (also for learner, "
+                                                    "planner)")
+    rate_hz: float = Field(default=10.0, gt=0, le=2000, description="real-time control rate")
     rollouts: int | None = Field(
         default=None, ge=1, description="budgeted mode: act after this many planning updates"
     )
-    budget_timeout_s: float = Field(default=5.0, gt=0, le=3600)
+    budget_timeout_s: float = Field(default=5.0, gt=0, le=3600,
+                                    description="budgeted mode: act anyway after this")
     wait_for_policy_s: float = Field(
         default=30.0, ge=0, le=3600,
         description="before the first tick, wait this long for a planner's first policy")
-    fallback: Literal["random", "first"] = "random"
+    fallback: Literal["random", "first"] = Field(
+        default="random", description="action when no policy covers the state (counted)")
     exploration: Literal["greedy", "epsilon", "boltzmann"] = Field(
         default="greedy", description="how the actor picks from the action values it holds")
     epsilon: float = Field(default=0.1, ge=0.0, le=1.0,
                            description="epsilon-greedy: chance of a uniform action")
     tau: float = Field(default=0.2, gt=0.0, le=1e6, description="Boltzmann temperature")
     log_memory: int = Field(default=100_000, ge=100, description="experiences kept in memory")
-    seed: int = 0
+    seed: int = Field(default=0, description="tie-breaks, exploration, fallbacks")
     spin_us: float = Field(default=200.0, ge=0, le=10_000, description="final busy-wait")
     cpu: int | None = Field(default=None, ge=0, description="pin the actor to this CPU")
     nice: int = Field(default=-5, ge=-20, le=19, description="priority, where allowed")
@@ -209,12 +219,16 @@ class ActorConfig(Section):
 
 
 class LearnerConfig(Section):
-    id: str = "learner0"
-    agent: AgentName = "rmax"
-    known_count: int = Field(default=5, ge=1, le=10_000)
-    checkpoint_every_s: float = Field(default=2.0, gt=0, le=3600)
-    seed: int = 0
-    options: dict[str, Any] = Field(default_factory=dict)
+    """Model learning (or the policy itself, for model-free agents)."""
+
+    id: str = Field(default="learner0", description="learner id: the key chunk model/<id>")
+    agent: AgentName = Field(default="rmax", description="which learner runs")
+    known_count: int = Field(default=5, ge=1, le=10_000,
+                             description="R-Max: a pair is known after this many visits")
+    seed: int = Field(default=0, description="bagging and tree randomness")
+    options: dict[str, Any] = Field(
+        default_factory=dict, description="agent options (texplore: n_trees, skip_prob, "
+        "bag_prob, relative, history; qlearning/sarsa/dyna: their constructor's)")
 
     @field_validator("id")
     @classmethod
@@ -223,12 +237,18 @@ class LearnerConfig(Section):
 
 
 class PlannerConfig(Section):
-    id: str = "planner0"
-    algorithm: Literal["value_iteration", "uct"] = "value_iteration"
-    gamma: float = Field(default=0.99, gt=0.0, lt=1.0)
-    tolerance: float = Field(default=1e-4, gt=0.0, le=1.0)
-    seed: int = 0
-    options: dict[str, Any] = Field(default_factory=dict)
+    """Planning on the learner's model."""
+
+    id: str = Field(default="planner0", description="planner id: the key chunk policy/<id>")
+    algorithm: Literal["value_iteration", "uct"] = Field(
+        default="value_iteration", description="value iteration (R-Max) or UCT (TEXPLORE)")
+    gamma: float = Field(default=0.99, gt=0.0, lt=1.0, description="discount")
+    tolerance: float = Field(default=1e-4, gt=0.0, le=1.0,
+                             description="value iteration stops below this change")
+    seed: int = Field(default=0, description="rollout randomness")
+    options: dict[str, Any] = Field(
+        default_factory=dict, description="uct: exploration (greedy, epsilon, vanir), "
+        "variance, novelty, lam, max_depth, slice_s, history, neighbours")
 
     @field_validator("id")
     @classmethod
@@ -237,11 +257,13 @@ class PlannerConfig(Section):
 
 
 class RunConfig(Section):
-    name: str = "default"
-    dir: str | None = None
-    agent: AgentName = "rmax"
-    episodes: int = Field(default=100, ge=1)
-    seed: int = 0
+    """One experiment or deployment."""
+
+    name: str = Field(default="default", description="key prefix rtmba/<name>/")
+    dir: str | None = Field(default=None, description="results, logs and checkpoints")
+    agent: AgentName = Field(default="rmax", description="the agent of `rtmba run`")
+    episodes: int = Field(default=100, ge=1, description="`rtmba run` stops after these")
+    seed: int = Field(default=0, description="`rtmba run --seed` sets every service's")
     timeout_s: float | None = Field(default=None, gt=0, description="stop the run after this")
 
     @field_validator("name")

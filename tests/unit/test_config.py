@@ -39,3 +39,18 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
     bad.write_text("[actor\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load(bad)
+
+
+def test_configuration_reference_is_current() -> None:
+    from shared.config_doc import render
+
+    doc = Path(__file__).resolve().parents[2] / "docs" / "configuration.md"
+    assert doc.read_text() == render(), "run: python -m shared.config_doc > docs/configuration.md"
+
+
+def test_deploy_configs_load() -> None:
+    root = Path(__file__).resolve().parents[2] / "deploy"
+    files = sorted(root.rglob("*.toml"))
+    assert files
+    for path in files:
+        load(path)
