@@ -110,6 +110,7 @@ class Supervisor:
         if resume:
             self._load_previous()
         self.peak_rss = 0
+        self.peak_rss_by: dict[str, int] = {}
         self.started = time.monotonic()
 
     def _load_previous(self) -> None:
@@ -143,9 +144,11 @@ class Supervisor:
         for c in self.children.values():
             if c.alive():
                 try:
-                    total += psutil.Process(c.pid).memory_info().rss
+                    rss = psutil.Process(c.pid).memory_info().rss
                 except psutil.Error:
-                    pass
+                    continue
+                total += rss
+                self.peak_rss_by[c.name] = max(self.peak_rss_by.get(c.name, 0), rss)
         self.peak_rss = max(self.peak_rss, total)
 
     def _print_new_episodes(self) -> int:
@@ -310,6 +313,8 @@ class Supervisor:
                 "wall_s": round(time.monotonic() - self.started, 3),
                 "mean_reward": sum(self.rewards) / len(self.rewards) if self.rewards else None,
                 "peak_rss_mb": round(self.peak_rss / 2**20, 1),
+                "peak_rss_mb_by_service": {k: round(v / 2**20, 1)
+                                           for k, v in sorted(self.peak_rss_by.items())},
             },
         }
         write_json_atomic(self.run_dir / "metrics.json", metrics)
