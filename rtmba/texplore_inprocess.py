@@ -40,6 +40,7 @@ class RunConfig:
     ee_reward: float | None = None  # their planning reward floor (None: reward max)
     ee_uncertain: float = 0.0  # only when the trees' disagreement is at least this
     ee_terminal: bool = False  # R-Max style: such a pair ends the rollout
+    ee_noop: float = 0.0  # only pairs predicted to leave the state unchanged this likely
 
 
 @dataclass
@@ -62,7 +63,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
                                                  cfg.ee_visits, cfg.ee_reward, cfg.ee_uncertain,
-                                                 cfg.ee_terminal))
+                                                 cfg.ee_terminal, cfg.ee_noop))
     rng = np.random.default_rng(seed + 7919)
     for t in env.seed_experiences():
         model.add(t)
@@ -115,6 +116,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="only pairs whose trees disagree at least this much")
     p.add_argument("--ee-terminal", action="store_true",
                    help="R-Max style: an unknown pair ends the rollout")
+    p.add_argument("--ee-noop", type=float, default=0.0,
+                   help="only pairs the model predicts leave the state unchanged this likely")
     p.add_argument("--gamma", type=float, default=RunConfig.gamma, help="planner discount")
     p.add_argument("--lam", type=float, default=RunConfig.lam, help="UCT lambda")
     args = p.parse_args(argv)
@@ -122,6 +125,7 @@ def main(argv: list[str] | None = None) -> None:
                     relative=not args.absolute, epsilon=args.epsilon, variance=args.variance,
                     novelty=args.novelty, ee_visits=args.ee_visits, ee_reward=args.ee_reward,
                     ee_uncertain=args.ee_uncertain, ee_terminal=args.ee_terminal,
+                    ee_noop=args.ee_noop,
                     gamma=args.gamma, lam=args.lam)
     results = []
     for seed in args.seeds:
@@ -131,6 +135,9 @@ def main(argv: list[str] | None = None) -> None:
             "returns": res.returns, "seconds": round(res.seconds, 1),
             "plan_seconds": round(res.plan_seconds, 1),
             "learn_seconds": round(res.learn_seconds, 1),
+            "first_half": float(np.sum(res.rewards[: cfg.steps // 2])),
+            "reward_counts": {str(v): int(c) for v, c in
+                              zip(*np.unique(res.rewards, return_counts=True), strict=True)},
         })
         print(json.dumps(results[-1]), flush=True)
     print(json.dumps({"config": asdict(cfg), "cumulative": [r["cumulative"] for r in results]}))

@@ -62,6 +62,11 @@ class Exploration:
     ee_reward: float | None = None
     ee_uncertain: float = 0.0
     ee_terminal: bool = False
+    # ... and only if the model predicts the pair leaves the state unchanged with at least
+    # this probability (a "no-op" by the model's default generalization: in haystack
+    # domains the unusual outcomes hide among actions believed to do nothing, while an
+    # action whose effect is modelled reveals its outcome elsewhere by generalization).
+    ee_noop: float = 0.0
 
 
 def choose_action(q: np.ndarray, rng: np.random.Generator, epsilon: float = 0.0) -> int:
@@ -140,6 +145,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
         if h >= 0:
             x[dim + n_act * (1 + k) + h] = 1.0
     dis_total = 0.0
+    p_stay = 1.0  # predicted probability that the state does not change
     for f in range(dim):
         n, dis = output_distribution(arrs, f, x, buf_v, buf_p)
         dis_total += dis
@@ -150,11 +156,16 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
             n = 1
         else:
             acc = 0.0
+            same = 0.0 if relative else sv[f]
+            p_f = 0.0
             for q in range(n):
                 pool_v[off + q] = buf_v[q]
                 acc += buf_p[q]
                 pool_c[off + q] = acc
+                if abs(buf_v[q] - same) <= arrs[10][f]:
+                    p_f += buf_p[q]
             pool_c[off + n - 1] = 1.0
+            p_stay *= p_f
         c_off[sid, a, f] = off
         c_len[sid, a, f] = n
         counters[1] += n
@@ -175,7 +186,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
     bonus = fparams[3] * dis_total
     if fparams[4] != 0.0:
         bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows, highs)
-    if fparams[5] > 0.0 and dis_total >= fparams[7]:
+    if fparams[5] > 0.0 and dis_total >= fparams[7] and p_stay >= fparams[9]:
         key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
         if visit_count_core(key, a, ee[0], visit_start, ee[1]) < fparams[5]:
             if fparams[8] != 0.0:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
@@ -335,7 +346,7 @@ class UCTPlanner:
         ee_reward = spec.reward_max if ex.ee_reward is None else ex.ee_reward
         self._fparams = np.array([gamma, lam, max(spec.reward_range, 1.0) / (1.0 - gamma),
                                   ex.variance, ex.novelty, float(ex.ee_visits), ee_reward,
-                                  ex.ee_uncertain, float(ex.ee_terminal)])
+                                  ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop])
         self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         self._snapshot: ForestSnapshot | None = None
         self.model_version: Any = None

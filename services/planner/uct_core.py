@@ -20,7 +20,7 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "novelty": float, "lam": float, "max_depth": int,
                             "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
-                            "ee_terminal": bool}
+                            "ee_terminal": bool, "ee_noop": float}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 
@@ -59,6 +59,7 @@ class UCTCore:
             ee_reward=opts.get("ee_reward"),
             ee_uncertain=opts.get("ee_uncertain", 0.0),
             ee_terminal=opts.get("ee_terminal", False),
+            ee_noop=opts.get("ee_noop", 0.5 if kind == "ee" else 0.0),
         )
         self.spec = spec
         self.budget = budget_rollouts

@@ -157,10 +157,14 @@ def test_explicit_exploration_is_optimistic_about_untried_pairs_only() -> None:
                     exploration=Exploration(ee_visits=1, ee_reward=20.0))
     rmax = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
                       exploration=Exploration(ee_visits=1, ee_terminal=True))
-    for p in (greedy, ee, rmax):
+    # The model predicts that moving right from x = 1 changes x: not a no-op, no optimism.
+    noop = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
+                      exploration=Exploration(ee_visits=1, ee_reward=20.0, ee_noop=0.5))
+    for p in (greedy, ee, rmax, noop):
         p.set_model(snap, 1)
         p.plan([1], max_rollouts=3000)
     assert ee.q_values([1])[1] >= 20.0 > greedy.q_values([1])[1]
+    assert noop.q_values([1])[1] < 20.0
     assert int(np.argmax(ee.q_values([1]))) == 1
     # R-Max style: the untried pair is worth reward max / (1 - gamma) and ends the rollout.
     assert rmax.q_values([1])[1] == pytest.approx(SPEC.reward_max / (1 - GAMMA), rel=0.02)
