@@ -84,7 +84,9 @@ class ActorLoop:
                 self.log.append(record)
                 self.publish_experience(record)
                 self.metrics.inc("experiences_sent")
-            if fresh and self._remember is not None:
+            # The log's last experience already records the observation it ended in;
+            # only an observation that made none (an episode's first) needs remembering.
+            if fresh and record is None and self._remember is not None:
                 self._remember(obs)
 
     def _make_experience(self, obs: Observation) -> dict[str, Any] | None:

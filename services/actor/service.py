@@ -39,13 +39,27 @@ def _remember(path: Path, obs: Observation) -> None:
     os.replace(tmp, path)
 
 
-def _recall(path: Path, run: str) -> Observation | None:
-    if not path.exists():
-        return None
-    try:
-        return parse_message(path.read_bytes(), Observation, run)
-    except Rejected:
-        return None
+def _recall(path: Path, run: str, env_id: str, log: ExperienceLog) -> Observation | None:
+    """The last observation seen before a restart: the remembered episode start, or the
+    state the last logged experience ended in, whichever came later."""
+    remembered = None
+    if path.exists():
+        try:
+            remembered = parse_message(path.read_bytes(), Observation, run)
+        except Rejected:
+            remembered = None
+    last = log.range(log.next_seq - 1, log.next_seq - 1) if log.next_seq else []
+    if not last:
+        return remembered
+    r = last[0]
+    ended = Observation(run=run, env_id=env_id, seq=0, episode=r["episode"],
+                        step=r["step"] + 1, state=r["s2"], reward=r["r"],
+                        terminated=r["terminal"], truncated=r["truncated"],
+                        last_action=r["a"])
+    if remembered is not None and (remembered.episode, remembered.step) > (ended.episode,
+                                                                           ended.step):
+        return remembered
+    return ended
 
 
 def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> None:
@@ -74,7 +88,8 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
         loop = ActorLoop(cfg, run, spec.num_actions, log, rt.metrics, action_pub.put,
                          publish_experience, rt.stop.event,
                          remember=(lambda o: _remember(last_path, o)) if last_path else None,
-                         last_seen=_recall(last_path, run) if last_path else None)
+                         last_seen=_recall(last_path, run, cfg.env_id, log)
+                         if last_path else None)
         rt.bus.subscribe(keys.env_observation(cfg.env_id), Observation, loop.on_observation,
                          check=observation_check(spec))
         rt.bus.subscribe(keys.any("policy"), Policy, loop.on_policy, check=policy_check(spec))
