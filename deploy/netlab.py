@@ -186,7 +186,10 @@ class Deployment:
         self.logs.mkdir(parents=True, exist_ok=True)
         etc = root / "etc"
         self.passwords = make_secrets(etc, [ROBOT_IP])
-        link = {"transport/unicast/compression/enabled": compression}
+        # Shared memory off: both "hosts" are one machine, and zenoh would otherwise hand
+        # every payload over 3 KiB from router to router through /dev/shm, around the link.
+        link = {"transport/unicast/compression/enabled": compression,
+                "transport/shared_memory/enabled": False}
         self.paths = materialise(etc, {
             "robot/router": {"router.listen": [f"tls/127.0.0.1:{ROUTER_PORT}",
                                                f"quic/127.0.0.1:{ROUTER_PORT}"],
