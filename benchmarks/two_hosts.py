@@ -109,7 +109,7 @@ def realtime(dep: Deployment, out: Path, args: argparse.Namespace, tag: str,
     dep.start_services(run, run_dir, budgeted=False, episodes=None, max_steps=None,
                        seed=args.seed, actor_after=lambda: dep.probe().get("policies", 0) >= 1)
     wait_for(lambda: service_metrics(run_dir, "actor").get("ticks", 0) >= 20, 60)
-    first, t0 = service_metrics(run_dir, "actor"), time.monotonic()
+    first = service_metrics(run_dir, "actor")
     result: dict[str, Any] = {}
     if cut_s is None:
         time.sleep(args.rate_s)
@@ -147,7 +147,8 @@ def realtime(dep: Deployment, out: Path, args: argparse.Namespace, tag: str,
     last = service_metrics(run_dir, "actor")
     learner = service_metrics(run_dir, "learner")
     result.update({
-        "rate_hz": round((last["ticks"] - first["ticks"]) / (time.monotonic() - t0), 2),
+        "rate_hz": round((last["ticks"] - first["ticks"])
+                         / max(1e-9, last["_written"] - first["_written"]), 2),
         "ticks": last.get("ticks"), "deadline_misses": last.get("deadline_misses", 0),
         "lateness_ms": last.get("lateness_ms"), "fallback_actions": last.get("fallback_actions", 0),
         "policy_age_ms": last.get("policy_age_ms"),

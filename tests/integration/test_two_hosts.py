@@ -139,11 +139,10 @@ def rate_run(dep: Deployment, root: Path, tag: str) -> dict[str, Any]:
     assert wait_for(lambda: service_metrics(run_dir, "actor").get("ticks", 0) >= 10, 30), \
         dep.log_tail()
     first = service_metrics(run_dir, "actor")
-    t0 = time.monotonic()
     time.sleep(RATE_WINDOW_S)
     last = service_metrics(run_dir, "actor")
-    elapsed = time.monotonic() - t0
-    rate = (last["ticks"] - first["ticks"]) / elapsed
+    # Ticks between two metric writes, over the time between those writes.
+    rate = (last["ticks"] - first["ticks"]) / (last["_written"] - first["_written"])
     n = logged(run_dir)
     assert wait_for(lambda: learned_up_to(run_dir, n), 15), dep.log_tail()
     figures = {"rate_hz": round(rate, 2), "actor": actor_figures(last),
