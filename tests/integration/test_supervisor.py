@@ -31,6 +31,13 @@ def service_pids(run_dir: Path) -> dict[str, int]:
         return {}
 
 
+def _actor_ticks(run_dir: Path) -> int:
+    try:
+        return int(read_json(run_dir / "metrics" / "actor.json").get("ticks", 0))
+    except (OSError, ValueError):
+        return 0
+
+
 def test_planner_killed_mid_run_actor_keeps_rate(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     log = tmp_path / "supervisor.log"
@@ -72,7 +79,7 @@ def test_sigterm_stops_every_service(processes: Processes, tmp_path: Path) -> No
         log=tmp_path / "supervisor.log",
     )
     assert wait_for(lambda: len(service_pids(run_dir)) == 5, 30)
-    assert wait_for(lambda: (run_dir / "metrics" / "actor.json").exists(), 30)
+    assert wait_for(lambda: _actor_ticks(run_dir) > 0, 60)
     pids = service_pids(run_dir)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=30) == 128 + signal.SIGTERM
