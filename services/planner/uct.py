@@ -69,6 +69,20 @@ class Exploration:
     ee_noop: float = 0.0
 
 
+def resolve_nstates(nstates: Any, dim: int) -> list[int]:
+    """``nstates`` as one bin count per feature (a number applies to every feature; only
+    continuous features use it); ValueError when a list has the wrong length or a count < 1."""
+    if isinstance(nstates, int | np.integer) and not isinstance(nstates, bool):
+        bins = [int(nstates)] * dim
+    else:
+        bins = [int(b) for b in nstates]
+        if len(bins) != dim:
+            raise ValueError(f"nstates: {len(bins)} bin counts for {dim} features")
+    if any(b < 1 for b in bins):
+        raise ValueError(f"nstates must be >= 1, got {bins}")
+    return bins
+
+
 def choose_action(q: np.ndarray, rng: np.random.Generator, epsilon: float = 0.0) -> int:
     """Epsilon-greedy on ``q`` with ties broken at random."""
     if epsilon > 0 and rng.random() < epsilon:
@@ -303,7 +317,7 @@ class UCTPlanner:
         seed: int = 0,
         exploration: Exploration | None = None,
         history: int = 0,
-        nstates: int = 10,
+        nstates: int | list[int] | tuple[int, ...] = 10,
         capacity: int = 1024,
     ) -> None:
         if not 0.0 <= gamma < 1.0:
@@ -320,8 +334,10 @@ class UCTPlanner:
         # Key parameters: discrete features round, continuous ones fall in ``nstates`` bins,
         # history entries (-1 = none) take num_actions + 1 values.
         lows, highs = spec.lows, spec.highs
+        bins = resolve_nstates(nstates, self.dim)
+        self.nstates = bins
         low, scale, off, radix = [], [], [], []
-        for f, lo, hi in zip(spec.features, lows, highs, strict=True):
+        for f, lo, hi, nstates in zip(spec.features, lows, highs, bins, strict=True):
             if f.discrete:
                 low.append(lo), scale.append(1.0), off.append(0.5)
                 radix.append(int(round(hi - lo)) + 1)

@@ -17,6 +17,17 @@ Novelty (TEXPLORE-VANIR) needs the real experience: ``visit_states`` are the dis
 where each action was taken, grouped by action: rows ``visit_start[a]:visit_start[a + 1]``;
 ``visit_counts`` (optional in :meth:`ForestSnapshot.from_dict`, ones when absent) says how
 many times each of those (state, action) pairs was experienced (explicit exploration).
+
+M5 outputs (continuous features, optionally the reward): ``output_kind[o]`` is 0 for a C4.5
+output (the trees above) and 1 for an M5 regression-tree output, whose trees are stacked in
+the ``m5_*`` arrays (``m5_root[o, t]`` the root node of tree t, -1: empty or not M5; nodes in
+preorder per tree, ``m5_feature`` -1 at a leaf, ``x[f] <= m5_threshold`` goes ``m5_left``,
+``m5_coef`` (nodes, n_inputs + 1) each node's linear model, weights then intercept,
+``m5_count`` rows per node for smoothing with ``m5_smooth_k[o]``). An M5 output's
+distribution is its non-empty trees' predictions as equally likely outcomes (the
+reference's reading: sampling picks one tree uniformly); its disagreement is the trees'
+population std divided by ``m5_range[o]`` (the output's range), capped at 1. All these keys
+are optional in :meth:`ForestSnapshot.from_dict`: without them every output is C4.5.
 """
 
 from __future__ import annotations
@@ -49,7 +60,20 @@ _ARRAYS: dict[str, tuple[Any, int]] = {
     "visit_start": (np.int64, 1),
 }
 # Optional arrays: absent from a dict, they take a default built from the others.
-_OPTIONAL: dict[str, tuple[Any, int]] = {"visit_counts": (np.int64, 1)}
+_OPTIONAL: dict[str, tuple[Any, int]] = {
+    "visit_counts": (np.int64, 1),
+    "output_kind": (np.int8, 1),
+    "m5_root": (np.int32, 2),
+    "m5_feature": (np.int32, 1),
+    "m5_threshold": (np.float64, 1),
+    "m5_left": (np.int32, 1),
+    "m5_right": (np.int32, 1),
+    "m5_coef": (np.float64, 2),
+    "m5_count": (np.int64, 1),
+    "m5_smooth_k": (np.float64, 1),
+    "m5_range": (np.float64, 1),
+}
+KIND_C45, KIND_M5 = 0, 1
 _INTS = ("dim", "num_actions", "history", "n_trees", "relative", "episodic", "num_experiences")
 
 
@@ -89,11 +113,38 @@ class ForestSnapshot:
     visit_states: np.ndarray
     visit_start: np.ndarray
     visit_counts: np.ndarray | None = None  # None: each visited pair counted once
+    # M5 outputs (None: every output is C4.5), see the module docstring.
+    output_kind: np.ndarray | None = None
+    m5_root: np.ndarray | None = None
+    m5_feature: np.ndarray | None = None
+    m5_threshold: np.ndarray | None = None
+    m5_left: np.ndarray | None = None
+    m5_right: np.ndarray | None = None
+    m5_coef: np.ndarray | None = None
+    m5_count: np.ndarray | None = None
+    m5_smooth_k: np.ndarray | None = None
+    m5_range: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.visit_counts is None:
             object.__setattr__(self, "visit_counts",
                                np.ones(self.visit_states.shape[0], dtype=np.int64))
+        n_out = self.n_outputs
+        defaults = {
+            "output_kind": lambda: np.zeros(n_out, np.int8),
+            "m5_root": lambda: np.full((n_out, self.n_trees), -1, np.int32),
+            "m5_feature": lambda: np.empty(0, np.int32),
+            "m5_threshold": lambda: np.empty(0),
+            "m5_left": lambda: np.empty(0, np.int32),
+            "m5_right": lambda: np.empty(0, np.int32),
+            "m5_coef": lambda: np.empty((0, self.n_inputs + 1)),
+            "m5_count": lambda: np.empty(0, np.int64),
+            "m5_smooth_k": lambda: np.zeros(n_out),
+            "m5_range": lambda: np.ones(n_out),
+        }
+        for k, make in defaults.items():
+            if getattr(self, k) is None:
+                object.__setattr__(self, k, make())
 
     # -- sizes ----------------------------------------------------------------------------
 
@@ -123,6 +174,16 @@ class ForestSnapshot:
             self.leaf_values,
             self.leaf_probs,
             self.output_tol,
+            self.output_kind,
+            self.m5_root,
+            self.m5_feature,
+            self.m5_threshold,
+            self.m5_left,
+            self.m5_right,
+            self.m5_coef,
+            self.m5_count,
+            self.m5_smooth_k,
+            self.m5_range,
         )
 
     # -- serialisation --------------------------------------------------------------------
@@ -224,6 +285,47 @@ class ForestSnapshot:
         vc = self.visit_counts
         if vc is None or vc.shape != (self.visit_states.shape[0],) or np.any(vc < 1):
             return "visit_counts must be one count >= 1 per row of visit_states"
+        return self._m5_problem()
+
+    def _m5_problem(self) -> str | None:  # noqa: C901
+        n_out = self.n_outputs
+        kind = self.output_kind
+        if kind.shape != (n_out,) or np.any((kind != KIND_C45) & (kind != KIND_M5)):
+            return f"output_kind must be ({n_out},) of 0 (C4.5) or 1 (M5)"
+        if self.m5_root.shape != (n_out, self.n_trees):
+            return f"m5_root must have shape ({n_out}, {self.n_trees})"
+        for k in ("m5_smooth_k", "m5_range"):
+            v = getattr(self, k)
+            if v.shape != (n_out,) or not np.all(np.isfinite(v)):
+                return f"{k} must be ({n_out},) finite"
+        if np.any(self.m5_smooth_k < 0) or np.any(self.m5_range <= 0):
+            return "m5_smooth_k must be >= 0 and m5_range > 0"
+        m = self.m5_feature.size
+        for k in ("m5_threshold", "m5_left", "m5_right", "m5_count"):
+            if getattr(self, k).shape != (m,):
+                return f"{k} must have shape ({m},) like m5_feature"
+        if self.m5_coef.shape != (m, self.n_inputs + 1):
+            return f"m5_coef must have shape ({m}, {self.n_inputs + 1})"
+        if not (np.all(np.isfinite(self.m5_coef)) and np.all(np.isfinite(self.m5_threshold))):
+            return "m5_coef and m5_threshold must be finite"
+        if np.any(self.m5_count < 0):
+            return "m5_count must be >= 0"
+        feat, lft, rgt = self.m5_feature, self.m5_left, self.m5_right
+        internal = feat >= 0
+        idx = np.arange(m)
+        if np.any(feat < -1) or np.any(feat >= self.n_inputs):
+            return f"m5_feature out of range -1..{self.n_inputs - 1}"
+        if np.any(internal & ((lft <= idx) | (rgt <= idx) | (lft >= m) | (rgt >= m))):
+            return "an M5 node's children must come after it (preorder) and exist"
+        if np.any(~internal & ((lft != -1) | (rgt != -1))):
+            return "an M5 leaf's children must be -1"
+        if np.any((self.m5_root < -1) | (self.m5_root >= m)):
+            return "m5_root out of range"
+        is_m5 = kind == KIND_M5
+        if np.any(self.tree_root[is_m5] >= 0):
+            return "an M5 output must have no C4.5 trees (tree_root -1)"
+        if np.any(self.m5_root[~is_m5] >= 0):
+            return "a C4.5 output must have no M5 trees (m5_root -1)"
         return None
 
     # -- inference (Python entry points over the jitted core) ------------------------------
@@ -327,15 +429,74 @@ def walk(node, x, node_feature, node_kind, node_threshold, node_true, node_false
 
 
 @nb.njit(cache=True)
+def _m5_tree_predict(root, feature, threshold, left, right, coef, count, smooth_k, x):
+    """Smoothed prediction of the M5 tree rooted at ``root`` (the same float operations as
+    services/learner/texplore/m5.py's ``m5_predict_at``)."""
+    node = root
+    acc = 0.0
+    w = 1.0
+    d = coef.shape[1] - 1
+    while True:
+        q = coef[node, d]
+        for j in range(d):
+            q += coef[node, j] * x[j]
+        if feature[node] < 0:
+            return acc + w * q
+        child = left[node] if x[feature[node]] <= threshold[node] else right[node]
+        if smooth_k > 0.0:
+            nc = float(count[child])
+            acc += w * (smooth_k / (nc + smooth_k)) * q
+            w = w * (nc / (nc + smooth_k))
+        node = child
+
+
+@nb.njit(cache=True)
+def m5_distribution(arrs, out, x, buf_v, buf_p):
+    """M5 output ``out``: the non-empty trees' predictions (sorted) as equally likely
+    outcomes into ``buf_v/buf_p``; returns (n, disagreement = std / range, at most 1)."""
+    tree_root = arrs[12]
+    n_trees = tree_root.shape[1]
+    m = 0
+    for t in range(n_trees):
+        r = tree_root[out, t]
+        if r >= 0:
+            buf_v[m] = _m5_tree_predict(r, arrs[13], arrs[14], arrs[15], arrs[16], arrs[17],
+                                        arrs[18], arrs[19][out], x)
+            m += 1
+    if m == 0:
+        return 0, 0.0
+    buf_v[:m] = np.sort(buf_v[:m])
+    mean = 0.0
+    for i in range(m):
+        buf_p[i] = 1.0 / m
+        mean += buf_v[i]
+    mean /= m
+    var = 0.0
+    for i in range(m):
+        var += (buf_v[i] - mean) * (buf_v[i] - mean)
+    return m, min(np.sqrt(var / m) / arrs[20][out], 1.0)
+
+
+@nb.njit(cache=True)
 def output_distribution(arrs, out, x, buf_v, buf_p):
+    """Distribution of output ``out`` (C4.5 or M5 by ``output_kind``), see
+    :func:`c45_distribution` and :func:`m5_distribution`."""
+    if arrs[11][out] == 1:
+        return m5_distribution(arrs, out, x, buf_v, buf_p)
+    return c45_distribution(arrs, out, x, buf_v, buf_p)
+
+
+@nb.njit(cache=True)
+def c45_distribution(arrs, out, x, buf_v, buf_p):
     """Averaged distribution of output ``out`` into ``buf_v/buf_p`` (sorted values);
     returns (number of outcomes, disagreement). 0 outcomes: every tree is empty.
 
     Disagreement: the mean over trees of the total-variation distance between a tree's
     distribution and the average (0 when all trees agree, at most 1).
     """
-    (tree_root, node_feature, node_kind, node_threshold, node_true, node_false, node_leaf,
-     leaf_start, leaf_values, leaf_probs, output_tol) = arrs
+    tree_root, node_feature, node_kind, node_threshold = arrs[0], arrs[1], arrs[2], arrs[3]
+    node_true, node_false, node_leaf, leaf_start = arrs[4], arrs[5], arrs[6], arrs[7]
+    leaf_values, leaf_probs, output_tol = arrs[8], arrs[9], arrs[10]
     n_trees = tree_root.shape[1]
     leaves = np.empty(n_trees, dtype=np.int64)
     m = 0

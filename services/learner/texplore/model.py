@@ -1,11 +1,19 @@
-"""The TEXPLORE model: factored forests of C4.5 trees over (state, action[, history]).
+"""The TEXPLORE model: factored forests over (state, action[, history]).
 
 One forest per state feature (its change s2_i - s_i with ``relative``, else s2_i), one for
 the reward and, in episodic tasks, one for termination. All forests share one input table
-(a row per experience); each tree keeps the row indices it received.
+(a row per experience); each C4.5 tree keeps the row indices it received.
 
-TODO(M5): continuous features are treated as discrete outputs (values merge within 1e-4 x
-range); M5 regression trees are a later piece of work.
+Continuous features (``FeatureSpec.discrete == False``; ``m5="auto"``, the default) get an
+M5 regression-tree forest (:class:`~services.learner.texplore.m5_forest.M5Forest`, same
+inputs, same bagging 0.55 and skip probability) instead of C4.5; ``m5="none"`` keeps C4.5
+everywhere (continuous values then merge within 1e-4 x range), ``m5="all"`` uses M5 for
+every feature. ``continuous_reward=True`` gives the reward an M5 forest too (default C4.5:
+most tasks' rewards take a few values). Termination is always C4.5 (a 0/1 output).
+An M5 output predicts each tree's value as an equally likely outcome (the reference's
+reading; sampling picks one tree uniformly) and its disagreement is the trees' std divided
+by the output's range. ``smooth_k`` (default 0, no smoothing, as the reference; measured
+better, docs/m5.md) goes to every M5 tree.
 """
 
 from __future__ import annotations
@@ -17,11 +25,65 @@ import numpy as np
 
 from services.learner.texplore.c45 import C45Tree
 from services.learner.texplore.forest import Forest
+from services.learner.texplore.m5_forest import M5Forest
 from shared.description import EnvSpec
-from shared.snapshots.forest import NO_DATA_REWARD, ForestSnapshot, Prediction, encode_input
+from shared.snapshots.forest import (
+    KIND_C45,
+    KIND_M5,
+    NO_DATA_REWARD,
+    ForestSnapshot,
+    Prediction,
+    encode_input,
+)
 from shared.transition import Transition
 
 MERGE_FRACTION = 1e-4  # outcomes closer than this fraction of the output's range merge
+M5_MODES = ("auto", "none", "all")
+
+
+class M5Output:
+    """An M5 forest for one model output, with the bag memberships kept for checkpoints."""
+
+    def __init__(self, n_trees: int, skip_prob: float, bag_prob: float, value_range: float,
+                 seed: Any, smooth_k: float) -> None:
+        if isinstance(seed, np.random.SeedSequence):
+            seed = int(seed.generate_state(1)[0])
+        self.forest = M5Forest(n_trees=n_trees, bag_prob=bag_prob, skip_prob=skip_prob,
+                               seed=seed, smooth_k=smooth_k)
+        self.range = max(float(value_range), 1e-9)
+        self.membership: list[list[int]] = [[] for _ in range(n_trees)]
+
+    @property
+    def rng(self) -> np.random.Generator:
+        return self.forest.rng
+
+    @property
+    def trees(self) -> list:
+        return self.forest.trees
+
+    def add(self, i: int, value: float, x: np.ndarray) -> None:
+        row = x[i]
+        for t in np.nonzero(self.forest.draw_bags(1)[0])[0]:
+            self.membership[t].append(i)
+            self.forest.trees[t].add(row, float(value))
+        self.forest.num_experiences += 1
+
+    def refit(self, x: np.ndarray, values: np.ndarray, membership: list[list[int]]) -> None:
+        self.membership = [list(m) for m in membership]
+        for tree, rows in zip(self.forest.trees, self.membership, strict=True):
+            if rows:
+                r = np.asarray(rows, dtype=np.int64)
+                tree.fit(x[r], np.asarray(values, dtype=np.float64)[r])
+        self.forest.num_experiences = int(np.asarray(values).size)
+
+    def tree_values(self, x: np.ndarray) -> np.ndarray:
+        return self.forest.tree_predictions(x)
+
+    def disagreement(self, x: np.ndarray) -> float:
+        preds = self.tree_values(x)
+        if preds.size == 0:
+            return 0.0
+        return min(float(np.sqrt(np.mean((preds - preds.mean()) ** 2))) / self.range, 1.0)
 
 
 class TexploreModel:
@@ -34,9 +96,19 @@ class TexploreModel:
         relative: bool = True,
         history: int = 0,
         seed: int = 0,
+        m5: str = "auto",
+        continuous_reward: bool = False,
+        smooth_k: float = 0.0,
     ) -> None:
         if history < 0:
             raise ValueError(f"history must be >= 0, got {history}")
+        if m5 not in M5_MODES:
+            raise ValueError(f"m5 must be one of {M5_MODES}, got {m5!r}")
+        if not smooth_k >= 0:
+            raise ValueError(f"smooth_k must be >= 0, got {smooth_k}")
+        self.m5 = m5
+        self.continuous_reward = bool(continuous_reward)
+        self.smooth_k = float(smooth_k)
         self.spec = spec
         self.n_trees = n_trees
         self.skip_prob = skip_prob
@@ -57,10 +129,19 @@ class TexploreModel:
         if spec.episodic:
             tols.append(MERGE_FRACTION)
         self._tols = np.array(tols)
+        self.kinds = np.array(
+            [KIND_M5 if self.m5 == "all" or (self.m5 == "auto" and not f.discrete) else KIND_C45
+             for f in spec.features]
+            + [KIND_M5 if self.continuous_reward else KIND_C45]
+            + ([KIND_C45] if spec.episodic else []), dtype=np.int8)
+        self._ranges = np.array(ranges + [max(spec.reward_range, 1e-9)]
+                                + ([1.0] if spec.episodic else []))
         seeds = np.random.SeedSequence(self.seed).spawn(len(tols))
-        self.forests = [
+        self.forests: list[Any] = [
+            M5Output(self.n_trees, self.skip_prob, self.bag_prob, rng_, sq, self.smooth_k)
+            if kind == KIND_M5 else
             Forest(self.n_trees, self.skip_prob, self.bag_prob, tol, np.random.default_rng(sq))
-            for tol, sq in zip(tols, seeds, strict=True)
+            for tol, sq, kind, rng_ in zip(tols, seeds, self.kinds, self._ranges, strict=True)
         ]
         self._n = 0
         self._x = np.zeros((256, self.n_inputs))
@@ -124,7 +205,7 @@ class TexploreModel:
                          self.history)
         values, probs, dis = [], [], []
         for f in range(self.dim):
-            pred = self.forests[f].predict(x)
+            pred = _distribution(self.forests[f], x)
             dis.append(_disagreement(self.forests[f], x))
             if pred is None:
                 values.append(np.array([s[f]]))
@@ -132,7 +213,7 @@ class TexploreModel:
             else:
                 values.append(pred[0] + (s[f] if self.relative else 0.0))
                 probs.append(pred[1])
-        pred = self.forests[self.dim].predict(x)
+        pred = _distribution(self.forests[self.dim], x)
         dis.append(_disagreement(self.forests[self.dim], x))
         reward = NO_DATA_REWARD if pred is None else float(pred[0] @ pred[1])
         term = 0.0
@@ -192,6 +273,8 @@ class TexploreModel:
         parts: list[tuple] = []
         n_nodes = n_leaves = n_vals = 0
         for o, forest in enumerate(self.forests):
+            if isinstance(forest, M5Output):
+                continue
             cv = np.asarray(forest.class_values, dtype=np.float64)
             for t, tree in enumerate(forest.trees):
                 if tree.root is None:
@@ -213,6 +296,26 @@ class TexploreModel:
             return np.concatenate([p[k] for p in parts]).astype(dtype) if parts else \
                 np.empty(0, dtype)
 
+        m5_root = np.full((n_out, self.n_trees), -1, np.int32)
+        m5_parts = []
+        m5_n = 0
+        for o, forest in enumerate(self.forests):
+            if not isinstance(forest, M5Output):
+                continue
+            fa = forest.forest.to_arrays()
+            if fa.feature.size == 0:
+                continue
+            m5_root[o] = np.where(fa.tree_root >= 0, fa.tree_root + m5_n, -1)
+            m5_parts.append((fa.feature, fa.threshold,
+                             np.where(fa.left >= 0, fa.left + m5_n, -1),
+                             np.where(fa.right >= 0, fa.right + m5_n, -1), fa.coef, fa.count))
+            m5_n += fa.feature.size
+
+        def m5cat(k: int, dtype: Any) -> np.ndarray:
+            if m5_parts:
+                return np.concatenate([p[k] for p in m5_parts]).astype(dtype)
+            return np.empty((0, self.n_inputs + 1) if k == 4 else 0, dtype)
+
         visit_rows = [np.array([e[0] for e in v.values()]).reshape(-1, self.dim)
                       for v in self._visits]
         visit_counts = np.array([e[1] for v in self._visits for e in v.values()], np.int64)
@@ -229,6 +332,11 @@ class TexploreModel:
             visit_states=np.concatenate(visit_rows) if self._n else np.empty((0, self.dim)),
             visit_start=np.r_[0, np.cumsum([r.shape[0] for r in visit_rows])].astype(np.int64),
             visit_counts=visit_counts,
+            output_kind=self.kinds.copy(), m5_root=m5_root,
+            m5_feature=m5cat(0, np.int32), m5_threshold=m5cat(1, np.float64),
+            m5_left=m5cat(2, np.int32), m5_right=m5cat(3, np.int32),
+            m5_coef=m5cat(4, np.float64), m5_count=m5cat(5, np.int64),
+            m5_smooth_k=np.full(n_out, self.smooth_k), m5_range=self._ranges.copy(),
         )
 
     # -- checkpoints ----------------------------------------------------------------------
@@ -260,8 +368,9 @@ class TexploreModel:
             "h": np.array(raw["h"], dtype=np.int64).reshape(n, self.history),
             "recent": np.array(self._recent, dtype=np.int64),
             "membership": member,
-            "tree_rng": np.array([[t.rng_state[0] for t in f.trees] for f in self.forests],
-                                 dtype=np.uint64),
+            "output_kind": self.kinds.copy(),
+            "tree_rng": np.array([[0 if isinstance(f, M5Output) else t.rng_state[0]
+                                   for t in f.trees] for f in self.forests], dtype=np.uint64),
             "rng_states": np.frombuffer(json.dumps(rng_states).encode(), dtype=np.uint8).copy(),
         }
 
@@ -270,6 +379,10 @@ class TexploreModel:
             if int(d[k]) != int(getattr(self, k)):
                 raise ValueError(f"checkpoint {k}={d[k]} does not match this model's "
                                  f"{getattr(self, k)}")
+        kinds = np.asarray(d.get("output_kind", np.zeros(len(self.forests), np.int8)))
+        if not np.array_equal(kinds, self.kinds):
+            raise ValueError(f"checkpoint output kinds {kinds.tolist()} (0 C4.5, 1 M5) do not "
+                             f"match this model's {self.kinds.tolist()}")
         self.skip_prob, self.bag_prob = float(d["skip_prob"]), float(d["bag_prob"])
         self.seed = int(d["seed"])
         self._reset()
@@ -299,14 +412,30 @@ class TexploreModel:
         tree_rng = np.asarray(d["tree_rng"], dtype=np.uint64)
         for o, (forest, st) in enumerate(zip(self.forests, states, strict=True)):
             forest.rng.bit_generator.state = st
+            if isinstance(forest, M5Output):
+                continue  # M5 trees' own split generators are drawn afresh
             for t, tree in enumerate(forest.trees):
                 tree.rng_state[0] = tree_rng[o, t]
         self._recent = [int(v) for v in np.asarray(d["recent"])]
         self.version += 1
 
 
-def _disagreement(forest: Forest, x: np.ndarray) -> float:
-    """Mean total-variation distance between each tree's distribution and the average."""
+def _distribution(forest: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(values, probs) of an output: C4.5's averaged distribution, or an M5 forest's
+    non-empty trees' predictions (sorted) as equally likely outcomes; None with no data."""
+    if isinstance(forest, M5Output):
+        preds = np.sort(forest.tree_values(x))
+        if preds.size == 0:
+            return None
+        return preds, np.full(preds.size, 1.0 / preds.size)
+    return forest.predict(x)
+
+
+def _disagreement(forest: Any, x: np.ndarray) -> float:
+    """Mean total-variation distance between each tree's distribution and the average
+    (an M5 output: the trees' std over the output's range, capped at 1)."""
+    if isinstance(forest, M5Output):
+        return forest.disagreement(x)
     dists = forest.tree_distributions(x)
     avg = forest.predict(x)
     if avg is None:
