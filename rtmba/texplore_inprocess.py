@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -41,6 +42,11 @@ class RunConfig:
     ee_uncertain: float = 0.0  # only when the trees' disagreement is at least this
     ee_terminal: bool = False  # R-Max style: such a pair ends the rollout
     ee_noop: float = 0.0  # only pairs predicted to leave the state unchanged this likely
+    history: int = 0  # last k actions in the model's input and the planner's state
+    nstates: int | list[int] | None = None  # planner bins (None: 10, car bins on carvel)
+    m5: str = "auto"  # M5 for continuous features ("auto"), "none" or "all"
+    continuous_reward: bool = False
+    smooth_k: float = 0.0
 
 
 @dataclass
@@ -59,11 +65,18 @@ class RunResult:
 
 def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     spec = env.spec
-    model = TexploreModel(spec, n_trees=cfg.n_trees, relative=cfg.relative, seed=seed)
+    from services.planner.uct_core import DEFAULT_NSTATES
+
+    model = TexploreModel(spec, n_trees=cfg.n_trees, relative=cfg.relative, seed=seed,
+                          history=cfg.history, m5=cfg.m5,
+                          continuous_reward=cfg.continuous_reward, smooth_k=cfg.smooth_k)
+    nstates = cfg.nstates if cfg.nstates is not None else DEFAULT_NSTATES.get(spec.name, 10)
     planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
                                                  cfg.ee_visits, cfg.ee_reward, cfg.ee_uncertain,
-                                                 cfg.ee_terminal, cfg.ee_noop))
+                                                 cfg.ee_terminal, cfg.ee_noop),
+                         history=cfg.history, nstates=nstates)
+    recent: list[int] = []  # the last k actions, most recent first
     rng = np.random.default_rng(seed + 7919)
     for t in env.seed_experiences():
         model.add(t)
@@ -74,12 +87,14 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     ep_return, ep_steps = 0.0, 0
     for _ in range(cfg.steps):
         t0 = time.perf_counter()
-        planner.plan(s, max_rollouts=cfg.rollouts)
-        a = choose_action(planner.q_values(s), rng, cfg.epsilon)
+        planner.plan(s, max_rollouts=cfg.rollouts, history=recent)
+        a = choose_action(planner.q_values(s, recent), rng, cfg.epsilon)
         out.plan_seconds += time.perf_counter() - t0
         s2, r, terminated, _, _ = env.step(a)
         t0 = time.perf_counter()
         model.add_batch([Transition(s, a, float(r), s2, bool(terminated))])
+        if cfg.history:
+            recent = [a, *recent][: cfg.history]
         planner.set_model(model.snapshot(), model.version)
         out.learn_seconds += time.perf_counter() - t0
         out.rewards.append(float(r))
@@ -89,6 +104,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
         if terminated or ep_steps >= cfg.max_steps_per_episode:
             out.returns.append(ep_return)
             ep_return, ep_steps = 0.0, 0
+            recent = []
             s, _ = env.reset()
     out.seconds = time.perf_counter() - t_start
     return out
@@ -120,16 +136,31 @@ def main(argv: list[str] | None = None) -> None:
                    help="only pairs the model predicts leave the state unchanged this likely")
     p.add_argument("--gamma", type=float, default=RunConfig.gamma, help="planner discount")
     p.add_argument("--lam", type=float, default=RunConfig.lam, help="UCT lambda")
+    p.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="env option, e.g. delay=2 (repeatable)")
+    p.add_argument("--max-steps", type=int, default=RunConfig.max_steps_per_episode,
+                   help="episode step cap (the reference: 1000, 100 for the car)")
+    p.add_argument("--history", type=int, default=0, help="k, last actions in model and state")
+    p.add_argument("--nstates", type=int, nargs="+", default=None,
+                   help="planner bins: one number or one per feature")
+    p.add_argument("--m5", default="auto", choices=("auto", "none", "all"),
+                   help="M5 regression trees for continuous features")
+    p.add_argument("--continuous-reward", action="store_true", help="M5 for the reward")
     args = p.parse_args(argv)
+    env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
+    nstates = None if args.nstates is None else (
+        args.nstates[0] if len(args.nstates) == 1 else list(args.nstates))
     cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, max_depth=args.max_depth,
                     relative=not args.absolute, epsilon=args.epsilon, variance=args.variance,
                     novelty=args.novelty, ee_visits=args.ee_visits, ee_reward=args.ee_reward,
                     ee_uncertain=args.ee_uncertain, ee_terminal=args.ee_terminal,
                     ee_noop=args.ee_noop,
-                    gamma=args.gamma, lam=args.lam)
+                    gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
+                    history=args.history, nstates=nstates, m5=args.m5,
+                    continuous_reward=args.continuous_reward)
     results = []
     for seed in args.seeds:
-        res = run(make_env(args.env, None, seed), cfg, seed)
+        res = run(make_env(args.env, env_opts or None, seed), cfg, seed)
         results.append({
             "seed": seed, "cumulative": res.cumulative, "episodes": len(res.returns),
             "returns": res.returns, "seconds": round(res.seconds, 1),
@@ -137,7 +168,9 @@ def main(argv: list[str] | None = None) -> None:
             "learn_seconds": round(res.learn_seconds, 1),
             "first_half": float(np.sum(res.rewards[: cfg.steps // 2])),
             "reward_counts": {str(v): int(c) for v, c in
-                              zip(*np.unique(res.rewards, return_counts=True), strict=True)},
+                              zip(*np.unique(res.rewards, return_counts=True), strict=True)}
+            if len(np.unique(res.rewards)) <= 20 else {},
+            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         })
         print(json.dumps(results[-1]), flush=True)
     print(json.dumps({"config": asdict(cfg), "cumulative": [r["cumulative"] for r in results]}))

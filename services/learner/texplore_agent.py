@@ -10,7 +10,10 @@ from shared.transition import Transition
 
 # learner.options keys and their types; anything else is refused by name.
 OPTIONS: dict[str, type] = {"n_trees": int, "skip_prob": float, "bag_prob": float,
-                            "relative": bool, "history": int}
+                            "relative": bool, "history": int, "m5": str,
+                            "continuous_reward": bool, "smooth_k": float}
+# m5: "auto" (M5 regression trees for features marked discrete=False), "none", "all";
+# continuous_reward: an M5 forest for the reward too; smooth_k: M5 smoothing (0: none).
 
 
 def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
@@ -28,6 +31,10 @@ def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
             raise ValueError(f"learner.options.{key}: {value!r} is not a {kind.__name__}") from None
     if "n_trees" in out and out["n_trees"] < 1:
         raise ValueError("learner.options.n_trees: must be at least 1")
+    if out.get("m5", "auto") not in ("auto", "none", "all"):
+        raise ValueError(f"learner.options.m5: {out['m5']!r} is not one of auto, none, all")
+    if out.get("history", 0) < 0:
+        raise ValueError("learner.options.history: must be >= 0")
     for key in ("skip_prob", "bag_prob"):
         if key in out and not 0.0 <= out[key] <= 1.0:
             raise ValueError(f"learner.options.{key}: must be in [0, 1]")

@@ -23,6 +23,37 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "ee_terminal": bool, "ee_noop": float}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
+# nstates: bins per continuous feature for the value table, a number or one per feature
+# (a list, or a comma-separated string); discrete features always round. Default 10, and
+# the thesis's car bins on the car velocity task.
+DEFAULT_NSTATES: dict[str, list[int]] = {"carvel": [12, 48, 4, 10]}
+
+
+def _nstates(value: Any) -> int | list[int]:
+    if isinstance(value, str):
+        parts = [p for p in value.replace("[", "").replace("]", "").split(",") if p.strip()]
+        value = [int(p) for p in parts] if len(parts) > 1 else int(parts[0])
+    if isinstance(value, list | tuple):
+        return [int(v) for v in value]
+    if isinstance(value, bool) or not float(value).is_integer():
+        raise ValueError(value)
+    return int(value)
+
+
+_nstates.__name__ = "number or list of numbers"
+OPTIONS["nstates"] = _nstates
+
+
+def check_history(learner_options: dict[str, Any], planner_options: dict[str, Any]) -> None:
+    """ValueError unless ``learner.options.history`` and ``planner.options.history`` agree
+    (both default to 0): the model's inputs and the planner's states must carry the same
+    last k actions."""
+    lh = int(learner_options.get("history", 0))
+    ph = int(planner_options.get("history", 0))
+    if lh != ph:
+        raise ValueError(f"learner.options.history ({lh}) and planner.options.history ({ph}) "
+                         "must be equal: the model's input and the planner's state both hold "
+                         "the last k actions")
 
 
 def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
@@ -61,12 +92,21 @@ class UCTCore:
             ee_terminal=opts.get("ee_terminal", False),
             ee_noop=opts.get("ee_noop", 0.5 if kind == "ee" else 0.0),
         )
+        from services.planner.uct import resolve_nstates
+
         self.spec = spec
         self.budget = budget_rollouts
+        self.history = opts.get("history", 0)
+        nstates = opts.get("nstates", DEFAULT_NSTATES.get(spec.name, 10))
+        try:
+            self.nstates = resolve_nstates(nstates, spec.dim)
+        except ValueError as exc:
+            raise ValueError(f"planner.options.nstates: {exc}") from None
         self.slice_s = opts.get("slice_s", 0.02)
         self.planner = UCTPlanner(spec, gamma=cfg.gamma, lam=opts.get("lam", 0.1),
                                   max_depth=opts.get("max_depth", 200), seed=cfg.seed,
-                                  exploration=exploration, history=opts.get("history", 0))
+                                  exploration=exploration, history=self.history,
+                                  nstates=self.nstates)
         self._model_version = 0
         self._has_model = False
         self._done_here = 0
@@ -93,6 +133,10 @@ class UCTCore:
         from shared.snapshots.forest import ForestSnapshot
 
         snap = ForestSnapshot.from_dict(model)
+        if snap.history != self.history:
+            raise ValueError(f"the model has history {snap.history} (learner.options.history) "
+                             f"but planner.options.history is {self.history}: set both to the "
+                             "same k")
         self._model_version += 1
         self.planner.set_model(snap, self._model_version)
         self._has_model = True

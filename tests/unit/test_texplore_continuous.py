@@ -150,3 +150,34 @@ def test_history_two_rooms_delay2() -> None:
     assert planner.rollouts_from(s, [1, 0]) == 0
     with pytest.raises(ValueError, match="history"):
         UCTPlanner(env.spec, history=0).set_model(snap, 1)
+
+
+def test_uct_core_nstates_and_history_options() -> None:
+    from services.learner.texplore_agent import TexploreAgent
+    from services.learner.texplore_agent import parse_options as learner_options
+    from services.planner.uct_core import UCTCore, check_history, parse_options
+    from shared.config import LearnerConfig, PlannerConfig
+
+    car = make_env("carvel", None, 0).spec
+    core = UCTCore(car, PlannerConfig(algorithm="uct"), budget_rollouts=5)
+    assert core.nstates == [12, 48, 4, 10]
+    core = UCTCore(car, PlannerConfig(algorithm="uct", options={"nstates": "5,6,7,8"}), 5)
+    assert core.planner.nstates == [5, 6, 7, 8]
+    assert parse_options({"nstates": 20}) == {"nstates": 20}
+    with pytest.raises(ValueError, match="nstates"):
+        UCTCore(car, PlannerConfig(algorithm="uct", options={"nstates": [1, 2]}), 5)
+    check_history({"history": 2}, {"history": 2})
+    check_history({}, {})
+    with pytest.raises(ValueError, match="must be equal"):
+        check_history({"history": 2}, {})
+    rooms = make_env("tworooms", {"delay": "2"}, 0).spec
+    agent = TexploreAgent(rooms, LearnerConfig(agent="texplore", options={"history": 2}))
+    core = UCTCore(rooms, PlannerConfig(algorithm="uct", options={"history": 0}), 5)
+    with pytest.raises(ValueError, match="planner.options.history is 0"):
+        core.load_model(agent.snapshot())
+    UCTCore(rooms, PlannerConfig(algorithm="uct", options={"history": 2}), 5).load_model(
+        agent.snapshot())
+    assert learner_options({"m5": "none", "continuous_reward": "yes"}) == {
+        "m5": "none", "continuous_reward": True}
+    with pytest.raises(ValueError, match="m5"):
+        learner_options({"m5": "sometimes"})
