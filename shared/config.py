@@ -281,6 +281,17 @@ class Config(Section):
     learner: LearnerConfig = Field(default_factory=LearnerConfig)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
 
+    @model_validator(mode="after")
+    def _same_history(self) -> Config:
+        # TEXPLORE's model and planner must agree on the k past actions in the state.
+        if self.learner.agent == "texplore":
+            learned = self.learner.options.get("history", 0)
+            planned = self.planner.options.get("history", 0)
+            if learned != planned:
+                raise ValueError(f"learner.options.history = {learned} but "
+                                 f"planner.options.history = {planned}; set both the same")
+        return self
+
 
 def explain(error: ValidationError, source: str = "config") -> str:
     """One line per problem, naming the dotted key."""

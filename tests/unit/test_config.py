@@ -54,3 +54,13 @@ def test_deploy_configs_load() -> None:
     assert files
     for path in files:
         load(path)
+
+
+def test_history_must_agree_between_model_and_planner(tmp_path: Path) -> None:
+    path = tmp_path / "h.toml"
+    path.write_text("[learner]\nagent = 'texplore'\noptions = { history = 2 }\n")
+    with pytest.raises(ConfigError, match="planner.options.history"):
+        load(path)
+    path.write_text("[learner]\nagent = 'texplore'\noptions = { history = 2 }\n"
+                    "[planner]\nalgorithm = 'uct'\noptions = { history = 2 }\n")
+    assert load(path).planner.options["history"] == 2
