@@ -209,10 +209,10 @@ class ForestSnapshot:
             if isinstance(v, bool) or not isinstance(v, int | np.integer):
                 raise ValueError(f"{k} must be an integer, got {type(v).__name__}")
             ints[k] = int(v)
-        arrs = {k: _array(k, d[k], dt, nd) for k, (dt, nd) in _ARRAYS.items()}
+        arrs = {k: checked_array(k, d[k], dt, nd) for k, (dt, nd) in _ARRAYS.items()}
         for k, (dt, nd) in _OPTIONAL.items():
             if d.get(k) is not None:
-                arrs[k] = _array(k, d[k], dt, nd)
+                arrs[k] = checked_array(k, d[k], dt, nd)
         snap = cls(**ints, **arrs)
         problem = snap._problem()
         if problem is not None:
@@ -383,7 +383,9 @@ class ForestSnapshot:
         return out, float(r), bool(term)
 
 
-def _array(name: str, value: Any, dtype: Any, ndim: int) -> np.ndarray:
+def checked_array(name: str, value: Any, dtype: Any, ndim: int) -> np.ndarray:
+    """``value`` as a contiguous ``dtype`` array of ``ndim`` dimensions; ValueError if it
+    cannot be one without losing values. Every snapshot format decodes through this."""
     try:
         arr = np.asarray(value)
     except Exception as exc:  # noqa: BLE001 - any conversion failure is bad data

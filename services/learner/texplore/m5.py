@@ -52,6 +52,8 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 
+from shared.snapshots.forest import checked_array as _as_array
+
 MIN_LEAF = 4  # rows a leaf keeps at least (M5': no split below 4 cases per side)
 SD_FRACTION = 0.05  # Quinlan: stop when the node's sd is below 5% of the root's
 SMOOTH_K = 15.0
@@ -594,22 +596,6 @@ _TREE_ARRAYS: dict[str, tuple[Any, int]] = {
     "coef": (np.float64, 2),
     "count": (np.int64, 1),
 }
-
-
-def _as_array(name: str, value: Any, dtype: Any, ndim: int) -> np.ndarray:
-    try:
-        arr = np.asarray(value)
-    except Exception as exc:  # noqa: BLE001 - any conversion failure is bad data
-        raise ValueError(f"{name} is not an array: {exc}") from exc
-    if arr.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-D, got shape {arr.shape}")
-    if arr.size and not np.can_cast(arr.dtype, dtype, casting="same_kind"):
-        raise ValueError(f"{name} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
-    if np.issubdtype(np.dtype(dtype), np.integer) and arr.size:
-        info = np.iinfo(dtype)
-        if arr.min() < info.min or arr.max() > info.max:
-            raise ValueError(f"{name} values do not fit {np.dtype(dtype)}")
-    return np.ascontiguousarray(arr, dtype=dtype)
 
 
 def tree_arrays_problem(feature: np.ndarray, threshold: np.ndarray, left: np.ndarray,
