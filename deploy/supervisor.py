@@ -217,10 +217,20 @@ class Supervisor:
         if changed:
             self.write_services()
 
-    def stop_all(self, grace_s: float = 5.0) -> None:
+    def stop_all(self, grace_s: float = 5.0, drain_s: float = 2.0) -> None:
         # Actor first so nothing acts on a half-stopped system; router last.
         order = [n for n in ("actor", "planner", "learner", "env", "router")
                  if n in self.children]
+        actor = self.children.get("actor")
+        if actor is not None and actor.alive():
+            # The actor sends its last batched experiences as it exits; the learner gets
+            # until it has learned them before it is stopped too.
+            actor.proc.send_signal(signal.SIGTERM)
+            try:
+                actor.proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                pass
+            self._drain_learner(drain_s)
         for name in order:
             c = self.children[name]
             if c.alive():
@@ -236,6 +246,28 @@ class Supervisor:
                 c.proc.kill()
                 c.proc.wait()
         self.write_services()
+
+    def _drain_learner(self, timeout_s: float) -> None:
+        learner = self.children.get("learner")
+        if learner is None or not learner.alive():
+            return
+        metrics_dir = self.run_dir / "metrics"
+
+        def read(name: str) -> dict[str, Any]:
+            try:
+                return json.loads((metrics_dir / f"{name}.json").read_text())
+            except (OSError, ValueError):
+                return {}
+
+        sent = read("actor").get("experiences_sent")
+        if not isinstance(sent, int | float):
+            return
+        give_up = time.monotonic() + timeout_s
+        while time.monotonic() < give_up and learner.alive():
+            values = read("learner")
+            if values.get("learned", 0) - values.get("seed_experiences", 0) >= sent:
+                return
+            time.sleep(0.05)
 
     # -- the run -----------------------------------------------------------------------
 

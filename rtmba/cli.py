@@ -95,6 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run an agents x envs x seeds matrix (rtmba experiment --help)")
     sub.add_parser("plot", add_help=False,
                    help="learning curves from run directories (rtmba plot --help)")
+    sub.add_parser("heatmap", add_help=False,
+                   help="a PNG of where the agent went in a run (rtmba heatmap --help)")
     run = sub.add_parser("run", help="start a router and all four services; run N episodes")
     run.add_argument("--config", help="TOML configuration file; flags override it")
     run.add_argument("--env", help="environment: a built-in name (taxi), "
@@ -269,6 +271,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from rtmba.plots import main as plot_main
 
         return plot_main(argv[1:])
+    if argv and argv[0] == "heatmap":
+        from rtmba.heatmap import main as heatmap_main
+
+        return heatmap_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

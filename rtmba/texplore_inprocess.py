@@ -54,6 +54,8 @@ class RunResult:
     seed: int
     rewards: list[float] = field(default_factory=list)
     returns: list[float] = field(default_factory=list)
+    starts: list[list[float]] = field(default_factory=list)  # each episode's first state
+    lengths: list[int] = field(default_factory=list)  # each finished episode's steps
     seconds: float = 0.0
     plan_seconds: float = 0.0
     learn_seconds: float = 0.0
@@ -84,6 +86,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     out = RunResult(seed)
     t_start = time.perf_counter()
     s, _ = env.reset(seed=seed)
+    out.starts.append(s.tolist())
     ep_return, ep_steps = 0.0, 0
     for _ in range(cfg.steps):
         t0 = time.perf_counter()
@@ -103,9 +106,11 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
         s = s2
         if terminated or ep_steps >= cfg.max_steps_per_episode:
             out.returns.append(ep_return)
+            out.lengths.append(ep_steps)
             ep_return, ep_steps = 0.0, 0
             recent = []
             s, _ = env.reset()
+            out.starts.append(s.tolist())
     out.seconds = time.perf_counter() - t_start
     return out
 

@@ -205,7 +205,14 @@ class ActorConfig(Section):
     tau: float = Field(default=0.2, gt=0.0, le=1e6, description="Boltzmann temperature")
     log_memory: int = Field(default=100_000, ge=100, description="experiences kept in memory")
     seed: int = Field(default=0, description="tie-breaks, exploration, fallbacks")
-    spin_us: float = Field(default=200.0, ge=0, le=10_000, description="final busy-wait")
+    spin_us: float = Field(default=200.0, ge=0, le=10_000,
+                           description="longest final busy-wait before a deadline")
+    experience_interval_s: float = Field(
+        default=0.04, ge=0.0, le=1.0,
+        description="real time: experiences leave at most this often, batched (0: each alone)")
+    spin_quantile: float = Field(
+        default=0.5, gt=0.0, lt=1.0,
+        description="the spin adapts to cover this fraction of measured wake-up latencies")
     cpu: int | None = Field(default=None, ge=0, description="pin the actor to this CPU")
     nice: int = Field(default=-5, ge=-20, le=19, description="priority, where allowed")
     realtime_priority: int | None = Field(

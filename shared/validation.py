@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from shared.description import EnvSpec
-from shared.messages import Action, Experience, Observation, Policy
+from shared.messages import Action, Experience, ExperienceBatch, Observation, Policy
 from shared.transition import Transition
 
 
@@ -44,6 +44,25 @@ def experience_check(spec: EnvSpec) -> Callable[[Experience], str | None]:
         if not 0 <= msg.a < spec.num_actions:
             return f"out_of_range_action: a={msg.a} is not in 0..{spec.num_actions - 1}"
         return _state_reason(spec, msg.s, "s") or _state_reason(spec, msg.s2, "s2")
+
+    return check
+
+
+def experience_batch_check(spec: EnvSpec) -> Callable[[ExperienceBatch], str | None]:
+    """A live batch from one actor: every experience valid and that actor's own.
+    One bad experience rejects the batch; a genuine actor's log still holds them all."""
+    single = experience_check(spec)
+
+    def check(msg: ExperienceBatch) -> str | None:
+        for i, exp in enumerate(msg.experiences):
+            if exp.actor_id != msg.source:
+                return (f"invalid: experiences[{i}] is from actor {exp.actor_id!r}, "
+                        f"the batch from {msg.source!r}")
+            problem = single(exp)
+            if problem is not None:
+                reason, _, detail = problem.partition(":")
+                return f"{reason}: experiences[{i}]: {detail.strip()}"
+        return None
 
     return check
 

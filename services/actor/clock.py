@@ -1,7 +1,8 @@
 """Sleeping to absolute deadlines with little jitter and little CPU.
 
 ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` wakes at the deadline itself, so
-errors never accumulate; a short final spin absorbs the kernel's wake-up latency.
+errors never accumulate; a short final spin absorbs the kernel's wake-up latency, and
+``SpinMargin`` keeps that spin as short as this machine's measured latency allows.
 Timer slack is cut to 1 us so the kernel does not batch our wake-up with others.
 """
 
@@ -36,9 +37,15 @@ def reduce_timer_slack() -> bool:
     return _libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0
 
 
-def sleep_until(deadline: float, spin_s: float = 0.0) -> None:
-    """Return at ``deadline`` (a ``time.monotonic()`` value), not before."""
+def sleep_until(deadline: float, spin_s: float = 0.0) -> float | None:
+    """Return at ``deadline`` (a ``time.monotonic()`` value), not before.
+
+    Sleeps until ``deadline - spin_s``, then spins. Returns how late the sleep itself
+    returned (the wake-up latency the spin is there to absorb), or None if there was
+    no sleep because the wake-up time had already passed.
+    """
     wake = deadline - spin_s
+    overshoot = None
     if wake > time.monotonic():
         if _nanosleep is not None:
             ts = _Timespec(int(wake), int((wake - int(wake)) * 1e9))
@@ -47,8 +54,42 @@ def sleep_until(deadline: float, spin_s: float = 0.0) -> None:
                 pass  # EINTR: a signal arrived; sleep on to the same deadline
         else:
             time.sleep(max(0.0, wake - time.monotonic()))
+        overshoot = time.monotonic() - wake
     while time.monotonic() < deadline:
         pass
+    return overshoot
+
+
+class SpinMargin:
+    """How long before a deadline to stop sleeping and start spinning.
+
+    A fixed margin either wastes CPU (spinning longer than this machine's wake-up
+    latency) or comes too late (shorter). This one tracks a high quantile of the
+    measured wake-up latency by stochastic approximation: each sleep that returned later
+    than the margin raises it by ``quantile * step_s``, each one within it lowers it by
+    ``(1 - quantile) * step_s``, so it settles where a fraction ``1 - quantile`` of
+    wake-ups are late. Bounded to ``[floor_s, cap_s]``; starts at the cap, the safe side.
+    """
+
+    def __init__(self, cap_s: float, quantile: float = 0.5, floor_s: float = 10e-6,
+                 step_s: float = 20e-6) -> None:
+        if not 0.0 < quantile < 1.0:
+            raise ValueError(f"quantile must be in (0, 1), not {quantile}")
+        self.cap_s = max(0.0, cap_s)
+        self.floor_s = min(max(0.0, floor_s), self.cap_s)
+        self.quantile = quantile
+        self.step_s = step_s
+        self.value = self.cap_s
+
+    def update(self, overshoot_s: float | None) -> float:
+        """Account for one sleep's wake-up latency (None: no sleep); return the margin."""
+        if overshoot_s is not None:
+            if overshoot_s > self.value:
+                self.value += self.quantile * self.step_s
+            else:
+                self.value -= (1.0 - self.quantile) * self.step_s
+            self.value = min(self.cap_s, max(self.floor_s, self.value))
+        return self.value
 
 
 def _all_threads() -> list[int]:

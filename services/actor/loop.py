@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from services.actor.clock import sleep_until
+from services.actor.clock import SpinMargin, sleep_until
 from services.actor.experience_log import ExperienceLog
+from services.actor.experience_sender import ExperienceSender
 from services.actor.policy_table import PolicyTable, Row
 from services.learner.exploration import explore
 from shared.config import ActorConfig
@@ -33,7 +34,7 @@ from shared.metrics import Metrics
 class ActorLoop:
     def __init__(self, cfg: ActorConfig, run: str, num_actions: int, log: ExperienceLog,
                  metrics: Metrics, publish_action: Callable[[Action], None],
-                 publish_experience: Callable[[dict[str, Any]], None],
+                 send_experience: ExperienceSender,
                  stop: threading.Event,
                  remember: Callable[[Observation], None] | None = None,
                  last_seen: Observation | None = None) -> None:
@@ -43,7 +44,7 @@ class ActorLoop:
         self.log = log
         self.metrics = metrics
         self.publish_action = publish_action
-        self.publish_experience = publish_experience
+        self.sender = send_experience
         self.stop = stop
         self.rng = np.random.default_rng(cfg.seed)
         self.table = PolicyTable()
@@ -82,8 +83,7 @@ class ActorLoop:
         with self._io_lock:
             if record is not None:
                 self.log.append(record)
-                self.publish_experience(record)
-                self.metrics.inc("experiences_sent")
+                self.sender.add(record)
             # The log's last experience already records the observation it ended in;
             # only an observation that made none (an episode's first) needs remembering.
             if fresh and record is None and self._remember is not None:
@@ -168,13 +168,14 @@ class ActorLoop:
 
     def run_realtime(self) -> None:
         period = 1.0 / self.cfg.rate_hz
-        spin = self.cfg.spin_us * 1e-6
+        margin = SpinMargin(self.cfg.spin_us * 1e-6, self.cfg.spin_quantile)
+        spin = margin.value
         start = time.monotonic()
         tick = 0
         while not self.stop.is_set():
             tick += 1
             deadline = start + tick * period
-            sleep_until(deadline, spin)
+            spin = margin.update(sleep_until(deadline, spin))
             woke = time.monotonic()
             late = woke - deadline
             if late >= period:  # we slept through whole ticks: count and skip them
@@ -190,12 +191,15 @@ class ActorLoop:
                     self._act(obs, self.table.lookup(obs.state), arrival)
                 else:
                     self.metrics.inc("idle_ticks")
+            self.sender.poll()  # after the action: batched experiences never delay it
             done = time.monotonic()
             if done > deadline + period:
                 self.metrics.inc("deadline_misses")
             self.metrics.inc("ticks")
             self.metrics.observe("lateness_ms", late * 1e3)
             self.metrics.observe("tick_work_ms", (done - woke) * 1e3)
+            if tick % 64 == 0:
+                self.metrics.set("spin_us", round(spin * 1e6, 1))
 
     # -- budgeted ----------------------------------------------------------------------
 

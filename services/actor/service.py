@@ -12,6 +12,7 @@ import zenoh
 
 from services.actor.clock import apply_priority
 from services.actor.experience_log import ExperienceLog
+from services.actor.experience_sender import ExperienceSender
 from services.actor.loop import ActorLoop
 from shared.bus import Rejected, parse_message
 from shared.codec import encode
@@ -81,12 +82,19 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
                                       priority=zenoh.Priority.REAL_TIME)
         exp_pub = rt.bus.publisher(keys.experience(cfg.id))
 
-        def publish_experience(record: dict[str, Any]) -> None:
-            exp_pub.put(Experience(run=run, actor_id=cfg.id, **record))
+        def publish_experiences(records: list[dict[str, Any]]) -> None:
+            exp_pub.put(ExperienceBatch(run=run, source=cfg.id, experiences=[
+                Experience(run=run, actor_id=cfg.id, **r) for r in records]))
+            rt.metrics.inc("experience_messages")
+            rt.metrics.inc("experiences_sent", len(records))
+
+        # Budgeted mode waits for a model that includes the newest experience: no batching.
+        sender = ExperienceSender(publish_experiences,
+                                  0.0 if cfg.rollouts else cfg.experience_interval_s)
 
         last_path = state_dir / "last_observation.msgpack" if state_dir else None
         loop = ActorLoop(cfg, run, spec.num_actions, log, rt.metrics, action_pub.put,
-                         publish_experience, rt.stop.event,
+                         sender, rt.stop.event,
                          remember=(lambda o: _remember(last_path, o)) if last_path else None,
                          last_seen=_recall(last_path, run, cfg.env_id, log)
                          if last_path else None)
@@ -124,6 +132,7 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
             rt.log.warning("no policy after %.0f s; starting with fallback actions",
                            cfg.wait_for_policy_s)
         loop.run_forever()
+        sender.flush()
         log.close()
     finally:
         rt.close()

@@ -82,6 +82,12 @@ class FuelWorld(Environment):
         self._started = False
         self._done = False
 
+    def landmarks(self) -> dict[str, list[tuple[int, int]]]:
+        """(col, row) cells worth marking on a map of visits."""
+        return {"fuel station": [(c, r) for r in (0, ROWS - 1) for c in range(COLS)],
+                "goal": [(GOAL[1], GOAL[0])],
+                "start": [(c, r) for r in range(7, 13) for c in range(5)]}
+
     @property
     def spec(self) -> EnvSpec:
         return self._spec

@@ -25,7 +25,12 @@ from shared.description import EnvSpec
 from shared.messages import Experience, ExperienceBatch, ModelSnapshot, Observation, Policy
 from shared.service import ServiceRuntime
 from shared.transition import Transition
-from shared.validation import experience_check, experience_to_transition, observation_check
+from shared.validation import (
+    experience_batch_check,
+    experience_check,
+    experience_to_transition,
+    observation_check,
+)
 
 GAP_RETRY_S = 0.5
 TOUCHED_EVERY_S = 0.2
@@ -65,8 +70,8 @@ class LearnerService:
         if self.policy_mode:
             self._start_policy_mode(spec)
         self.model_pub = self.rt.bus.publisher(keys.model(self.cfg.id), drop_when_congested=False)
-        self.rt.bus.subscribe(keys.any("experience"), Experience, self._on_experience,
-                              check=experience_check(spec))
+        self.rt.bus.subscribe(keys.any("experience"), ExperienceBatch, self._on_experiences,
+                              check=experience_batch_check(spec))
         self.rt.bus.queryable(keys.model(self.cfg.id),
                               lambda _p: [self.latest] if self.latest else [])
         if not restored:
@@ -152,9 +157,9 @@ class LearnerService:
 
     # -- input -------------------------------------------------------------------------
 
-    def _on_experience(self, exp: Experience) -> None:
+    def _on_experiences(self, batch: ExperienceBatch) -> None:
         with self._qlock:
-            self._queue.append(exp)
+            self._queue.extend(batch.experiences)
         self._wake.set()
 
     # -- one update --------------------------------------------------------------------

@@ -90,7 +90,11 @@ class ValueIterationCore:
                 states = np.vstack([states, root[None, :]])
                 q = np.vstack([q, self._root_row(root)[None, :]])
             return PolicyRows(states.copy(), q.copy(), full=True, complete=True, rollouts=1)
-        if root is not None and (root_changed or model_changed):
+        # A new root the model knows already has its row in the last full table; only an
+        # unknown one needs a row of its own (at 100 Hz, one message per step otherwise).
+        # Learner progress does need one: it tells a budgeted actor the values are current.
+        if root is not None and (model_changed or (
+                root_changed and self.model.index_of(root) is None)):
             return PolicyRows(root[None, :].copy(), self._root_row(root)[None, :].copy(),
                               full=False, complete=True, rollouts=1)
         return None

@@ -20,7 +20,7 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "novelty": float, "lam": float, "max_depth": int,
                             "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
-                            "ee_terminal": bool, "ee_noop": float}
+                            "ee_terminal": bool, "ee_noop": float, "publish_s": float}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 # nstates: bins per continuous feature for the value table, a number or one per feature
@@ -103,6 +103,13 @@ class UCTCore:
         except ValueError as exc:
             raise ValueError(f"planner.options.nstates: {exc}") from None
         self.slice_s = opts.get("slice_s", 0.02)
+        # Real time: least seconds between policy messages (None: 0 when the control
+        # period is 50 ms or more, else 30 ms). Each message costs the actor ~0.1 ms of
+        # CPU; above 20 Hz the actor acts on rows planned before its state arrived (the
+        # root's likely successors), so slices' rows can go out together, every 30 ms.
+        self.publish_s: float | None = opts.get("publish_s")
+        self._held: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._last_publish = -float("inf")
         self.planner = UCTPlanner(spec, gamma=cfg.gamma, lam=opts.get("lam", 0.1),
                                   max_depth=opts.get("max_depth", 200), seed=cfg.seed,
                                   exploration=exploration, history=self.history,
@@ -158,13 +165,30 @@ class UCTCore:
         self._done_here += done
         self._updates += done
         states, q = root[None, :].copy(), self.planner.q_values(root)[None, :]
-        if self.neighbours and self.budget is None:
+        if self.budget is not None:
+            return PolicyRows(states, q, full=False, complete=False, rollouts=self._done_here)
+        if self.neighbours:
             # Real time: also the most-visited states of the search tree, which include
             # the root's likely successors, so the actor holds values for its next state
             # before the planner has seen it.
             extra_s, extra_q = self._most_visited(self.neighbours)
-            states, q = np.vstack([states, extra_s]), np.vstack([q, extra_q])
-        return PolicyRows(states, q, full=False, complete=False, rollouts=self._done_here)
+            states, q = np.vstack([extra_s, states]), np.vstack([extra_q, q])
+        return self._throttled(states, q, budget_s)
+
+    def _throttled(self, states: np.ndarray, q: np.ndarray, period_s: float
+                   ) -> PolicyRows | None:
+        interval = self.publish_s if self.publish_s is not None else (
+            0.0 if period_s >= 0.05 else 0.03)
+        for row_s, row_q in zip(states, q, strict=True):
+            self._held[(row_s + 0.0).tobytes()] = (row_s, row_q)  # newest wins
+        now = time.perf_counter()
+        if now - self._last_publish < interval:
+            return None
+        self._last_publish = now
+        held, self._held = self._held, {}
+        rows = list(held.values())
+        return PolicyRows(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                          full=False, complete=False, rollouts=self._done_here)
 
     def _most_visited(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         n = self.planner.num_states

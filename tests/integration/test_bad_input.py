@@ -40,6 +40,13 @@ def _exp(run: str, **over: object) -> dict:
     return msg
 
 
+def _batch(run: str, **over: object) -> dict:
+    """The live experience key carries batches: one experience, from its own actor."""
+    exp = _exp(run, **over)
+    return {"v": SCHEMA_VERSION, "kind": "experience_batch", "run": run,
+            "source": exp["actor_id"], "experiences": [exp]}
+
+
 def _huge_array() -> bytes:
     header = msgpack.packb(["<f8", [10**9], b""], use_bin_type=True)
     return msgpack.packb({"state": msgpack.ExtType(NDARRAY_EXT, header)}, use_bin_type=True)
@@ -78,11 +85,13 @@ def test_garbage_everywhere_and_a_flood(processes: Processes, tmp_path: Path) ->
             _huge_array(),                                  # a size cap
         ]
         bad_experiences = [
-            encode(_exp(run, a=9)),
-            encode(_exp(run, s=[0.0, 0.0, 0.0], s2=[0.0, 0.0, 0.0])),
-            encode(_exp(run, r=float("nan"))),
-            encode({**_exp(run), "run": "another-run"}),
-            encode(_exp(run, actor_id="actor0", seq=0)),     # a duplicate of a learned seq
+            encode(_batch(run, a=9)),
+            encode(_batch(run, s=[0.0, 0.0, 0.0], s2=[0.0, 0.0, 0.0])),
+            encode(_batch(run, r=float("nan"))),
+            encode({**_batch(run), "run": "another-run"}),
+            encode({**_batch(run), "source": "someone-else"}),  # not the batch's own actor
+            encode(_exp(run)),                               # a lone experience, not a batch
+            encode(_batch(run, actor_id="actor0", seq=0)),   # a duplicate of a learned seq
         ]
         for payload in bad_observations:
             session.put(obs_key, payload)
@@ -102,7 +111,7 @@ def test_garbage_everywhere_and_a_flood(processes: Processes, tmp_path: Path) ->
         # A flood at 10x the 20 Hz control rate on the observation and experience keys,
         # for 5 s, with messages that decode but belong to another run.
         flood_obs = encode(_obs("another-run"))
-        flood_exp = encode(_exp("another-run"))
+        flood_exp = encode(_batch("another-run"))
         end = time.monotonic() + 5.0
         while time.monotonic() < end:
             session.put(obs_key, flood_obs)
@@ -118,8 +127,9 @@ def test_garbage_everywhere_and_a_flood(processes: Processes, tmp_path: Path) ->
                    "too_large"):
         assert actor.get(reason, 0) >= 1, (reason, actor)
     assert actor["wrong_run"] >= 500  # the flood, counted
-    for reason in ("out_of_range_action", "wrong_dimension", "invalid", "wrong_run"):
+    for reason in ("out_of_range_action", "wrong_dimension", "wrong_run", "wrong_kind"):
         assert learner.get(reason, 0) >= 1, (reason, learner)
+    assert learner.get("invalid", 0) >= 2, learner  # NaN reward, and the foreign actor
     assert learner.get("duplicate", 0) >= 1
     assert metrics["env"]["rejected"]["out_of_range_action"] >= 1
     assert metrics["planner"]["rejected"]["invalid_model"] >= 1

@@ -14,7 +14,6 @@ from shared.bus import Rejected, parse_message
 from shared.messages import (
     SCHEMA_VERSION,
     Action,
-    Experience,
     ExperienceBatch,
     Message,
     ModelSnapshot,
@@ -23,7 +22,12 @@ from shared.messages import (
 )
 from shared.snapshots.tabular import TabularModel
 from shared.transition import Transition
-from shared.validation import action_check, experience_check, observation_check, policy_check
+from shared.validation import (
+    action_check,
+    experience_batch_check,
+    observation_check,
+    policy_check,
+)
 
 RUN = "fuzz"
 SPEC = Taxi().spec
@@ -64,7 +68,9 @@ TARGETS: list[tuple[str, type[Message], Callable[[Any], str | None] | None, dict
     ("actor/policy", Policy, policy_check(SPEC),
      {"v": SCHEMA_VERSION, "kind": "policy", "run": RUN, "planner_id": "p", "version": 1,
       "states": np.zeros((2, 4)), "q": np.ones((2, 6)), "full": True}),
-    ("learner/experience", Experience, experience_check(SPEC), _exp(0)),
+    ("learner/experience", ExperienceBatch, experience_batch_check(SPEC),
+     {"v": SCHEMA_VERSION, "kind": "experience_batch", "run": RUN, "source": "actor0",
+      "experiences": [_exp(0)]}),
     ("learner/experience_batch", ExperienceBatch, None,
      {"v": SCHEMA_VERSION, "kind": "experience_batch", "run": RUN, "source": "actor0",
       "experiences": [_exp(0), _exp(1)]}),

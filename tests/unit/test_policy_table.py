@@ -1,0 +1,65 @@
+"""The actor's table of action values: merging, replacing, lookup by exact state."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from services.actor.policy_table import PolicyTable
+from shared.messages import Policy
+
+
+def policy(states: list[list[float]], q: list[list[float]], *, version: int = 1,
+           full: bool = False, model_version: int = 3) -> Policy:
+    return Policy(run="r", planner_id="p", version=version, model_version=model_version,
+                  experience_seq=7, root_seq=11, rollouts=40, complete=False, full=full,
+                  states=np.array(states, dtype=np.float64).reshape(len(states), -1),
+                  q=np.array(q, dtype=np.float64).reshape(len(q), -1), t=time.time())
+
+
+def test_rows_carry_their_message_and_values() -> None:
+    table = PolicyTable()
+    table.merge(policy([[0, 1], [2, 3]], [[1, 2, 3], [4, 5, 6]], version=5))
+    row = table.lookup(np.array([2.0, 3.0]))
+    assert row is not None
+    assert row.q.tolist() == [4, 5, 6]
+    assert (row.model_version, row.policy_version, row.experience_seq, row.root_seq,
+            row.rollouts, row.complete) == (3, 5, 7, 11, 40, False)
+    assert table.lookup([0.0, 1.0]).q.tolist() == [1, 2, 3]
+    assert table.lookup([1.0, 1.0]) is None
+    assert table.newest_version == 5
+
+
+def test_partial_merges_and_full_replaces() -> None:
+    table = PolicyTable()
+    table.merge(policy([[0, 0], [1, 1]], [[1, 1], [2, 2]], version=1))
+    table.merge(policy([[1, 1], [2, 2]], [[9, 9], [3, 3]], version=2))
+    assert table.lookup([0, 0]).q.tolist() == [1, 1]  # kept
+    assert table.lookup([1, 1]).q.tolist() == [9, 9]  # newer row wins
+    assert table.lookup([1, 1]).policy_version == 2
+    table.merge(policy([[5, 5]], [[0, 1]], version=3, full=True))
+    assert len(table.rows) == 1
+    assert table.lookup([0, 0]) is None and table.lookup([5, 5]) is not None
+
+
+def test_negative_zero_is_the_same_state() -> None:
+    table = PolicyTable()
+    table.merge(policy([[-0.0, 2.0]], [[1.0, 0.0]]))
+    assert table.lookup([0.0, 2.0]) is not None
+
+
+def test_empty_message_changes_nothing_but_the_version() -> None:
+    table = PolicyTable()
+    table.merge(policy([[1, 2]], [[1, 0]], version=1))
+    table.merge(Policy(run="r", planner_id="p", version=2, model_version=3, experience_seq=7,
+                       root_seq=11, rollouts=0, complete=False, full=False,
+                       states=np.zeros((0, 2)), q=np.zeros((0, 2)), t=time.time()))
+    assert table.lookup([1, 2]) is not None and table.newest_version == 2
+
+
+def test_a_table_over_its_cap_starts_again_from_the_message() -> None:
+    table = PolicyTable(max_rows=3)
+    table.merge(policy([[0], [1], [2]], [[0, 0]] * 3))
+    table.merge(policy([[3], [4]], [[1, 1]] * 2, version=2))
+    assert sorted(np.frombuffer(k)[0] for k in table.rows) == [3.0, 4.0]
