@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 from urllib.parse import parse_qsl
@@ -112,6 +113,15 @@ class Bus:
     def subscribe(self, key: str, msg_type: type[M], handler: Callable[[M], None],
                   check: ContextCheck | None = None) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
+            started = time.perf_counter()
+            try:
+                handle(sample)
+            finally:
+                # How long a callback holds its thread (and mostly the GIL) per message.
+                self.metrics.observe(f"callback_ms.{msg_type.KIND}",
+                                     (time.perf_counter() - started) * 1e3)
+
+        def handle(sample: zenoh.Sample) -> None:
             skey = str(sample.key_expr)
             try:
                 msg = parse_message(sample.payload.to_bytes(), msg_type, self.run, check)
@@ -199,8 +209,10 @@ class Publisher:
         self._metrics = metrics
 
     def put(self, msg: Message) -> None:
+        started = time.perf_counter()
         try:
             self._pub.put(encode(msg.model_dump()))
+            self._metrics.observe("put_ms", (time.perf_counter() - started) * 1e3)
         except zenoh.ZError:
             # The bus is down (router restarting); the caller's own logic recovers.
             self._metrics.inc("publish_errors")
