@@ -230,7 +230,10 @@ def test_c_link_cut_for_10_s(lab: Lab, processes: Processes, tmp_path: Path,
         "cut_s": round(cut_s, 2),
         "during_cut": {
             "ticks": during["ticks"] - before["ticks"],
-            "rate_hz": round((during["ticks"] - before["ticks"]) / CUT_S, 2),
+            # Over the two reports' own timestamps: the actor writes its metrics once a
+            # second, so the wall time between our two reads is not the ticks' window.
+            "rate_hz": round((during["ticks"] - before["ticks"])
+                             / max(during["_written"] - before["_written"], 1e-9), 2),
             "deadline_misses": during.get("deadline_misses", 0) - before.get("deadline_misses", 0),
             "fallback_actions": during.get("fallback_actions", 0)
             - before.get("fallback_actions", 0),
