@@ -10,6 +10,14 @@ processes spinning on the same cores, and prints one JSON object keyed by rate:
 ``actor_cpu_pct`` is the actor process's CPU time over the measured window, in percent of
 one core. Lateness is wake-up time minus the tick's absolute deadline.
 
+With ``--probe`` (the default) a zenoh-free single-threaded process ticks at the same rate
+with the same clock code and priority over the same window (``benchmarks/clock_probe.py``);
+``probe`` gives its figures; ``actor_stalls`` lists the actor's latest ticks that ended a
+quarter period late or more, ``stalls_seen_by_probe`` how many of them the probe saw too
+(its own wake-up that late at about the same moment): those are the machine's, not the
+actor's; ``misses_not_seen_by_probe`` counts the actor's recorded misses the probe did not
+share. ``steal_ms`` is the CPU time the hypervisor took from the machine over the window.
+
     python benchmarks/control_rate.py --rates 10,50,100 --ticks 10000 --hog 2
 """
 
@@ -28,7 +36,12 @@ import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.clock_probe import coincident, probe, steal_ms  # noqa: E402
 from benchmarks.common import metrics, rtmba_run  # noqa: E402
+
+
+def _probe_into(queue: multiprocessing.Queue, rate: float, seconds: float) -> None:
+    queue.put(probe(rate, seconds))
 
 
 def _spin(stop_at: float) -> None:
@@ -48,7 +61,7 @@ def actor_pid(run_dir: Path) -> int | None:
 
 
 def measure(rate: float, ticks: int, agent: str, env: str, hog: int, workdir: Path,
-            extra: list[str]) -> dict[str, object]:
+            extra: list[str], with_probe: bool = True) -> dict[str, object]:
     run_dir = workdir / f"rate{rate:g}"
     seconds = ticks / rate
     hogs = [multiprocessing.Process(target=_spin, args=(time.time() + seconds + 60,))
@@ -58,6 +71,10 @@ def measure(rate: float, ticks: int, agent: str, env: str, hog: int, workdir: Pa
     import threading
 
     cpu: dict[str, float] = {}
+    probe_results: multiprocessing.Queue = multiprocessing.Queue()
+    probe_proc = (multiprocessing.Process(target=_probe_into,
+                                          args=(probe_results, rate, max(1.0, seconds - 4.0)))
+                  if with_probe else None)
 
     def sample_cpu() -> None:
         # Measure the actor's CPU over the steady-state window only.
@@ -65,10 +82,14 @@ def measure(rate: float, ticks: int, agent: str, env: str, hog: int, workdir: Pa
             time.sleep(0.1)
         proc = psutil.Process(actor_pid(run_dir))
         time.sleep(2.0)
-        t0, c0 = time.monotonic(), sum(proc.cpu_times()[:2])
+        if probe_proc is not None:
+            probe_proc.start()
+        t0, c0, s0 = time.monotonic(), sum(proc.cpu_times()[:2]), steal_ms()
         time.sleep(max(1.0, seconds - 4.0))
-        t1, c1 = time.monotonic(), sum(proc.cpu_times()[:2])
+        t1, c1, s1 = time.monotonic(), sum(proc.cpu_times()[:2]), steal_ms()
         cpu["pct"] = 100.0 * (c1 - c0) / (t1 - t0)
+        if s0 is not None and s1 is not None:
+            cpu["steal_ms"] = s1 - s0
 
     sampler = threading.Thread(target=sample_cpu, daemon=True)
     sampler.start()
@@ -81,14 +102,33 @@ def measure(rate: float, ticks: int, agent: str, env: str, hog: int, workdir: Pa
             h.terminate()
             h.join()
     sampler.join(timeout=5)
+    probe_result = None
+    if probe_proc is not None and probe_proc.pid is not None:
+        probe_result = probe_results.get(timeout=30)
+        probe_proc.join()
     m = metrics(run_dir)
     actor = m["actor"]
     wall = m["run"]["wall_s"]
+    extra_figures: dict[str, object] = {}
+    if probe_result is not None:
+        recorded = actor.get("recent_stalls", [])
+        period_ms = 1e3 / rate
+        missed = [m for m in recorded if m["late_ms"] + m["work_ms"] >= period_ms]
+        extra_figures = {
+            "probe": {"stalls": len(probe_result["stalls"]),
+                      **{k: probe_result[k] for k in ("lateness_ms", "deadline_misses", "ticks")}},
+            "actor_stalls": recorded,
+            "stalls_seen_by_probe": coincident(recorded, probe_result["stalls"], 2.0 / rate),
+            # Of the actor's recorded misses, those the zenoh-free probe did not share.
+            "misses_not_seen_by_probe": len(missed) - coincident(
+                missed, probe_result["stalls"], 2.0 / rate),
+        }
     return {
         "lateness_ms": {k: actor["lateness_ms"][k] for k in ("p50", "p99", "max")},
         "deadline_misses": actor["deadline_misses"],
         "ticks": actor["ticks"],
         "actor_cpu_pct": round(cpu.get("pct", float("nan")), 2),
+        "steal_ms": cpu.get("steal_ms"),  # CPU time the hypervisor took, both CPUs
         "ticks_per_s": round(actor["ticks"] / max(wall - 1.0, 1e-9), 2),
         "tick_work_ms_p99": actor.get("tick_work_ms", {}).get("p99"),
         "fallback_actions": actor["fallback_actions"],
@@ -97,6 +137,7 @@ def measure(rate: float, ticks: int, agent: str, env: str, hog: int, workdir: Pa
         "hog_processes": hog,
         "agent": agent,
         "env": env,
+        **extra_figures,
     }
 
 
@@ -110,6 +151,8 @@ def main() -> int:
     parser.add_argument("--env", default="taxi")
     parser.add_argument("--hog", type=int, default=2, help="CPU-spinning processes")
     parser.add_argument("--keep", help="keep the run directories here")
+    parser.add_argument("--no-probe", action="store_true",
+                        help="no zenoh-free clock probe beside the actor")
     args, extra = parser.parse_known_args()
     workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="rtmba-rate-"))
     workdir.mkdir(parents=True, exist_ok=True)
@@ -119,7 +162,7 @@ def main() -> int:
             rate = float(text)
             ticks = int(min(args.ticks, rate * args.max_seconds))
             out[f"{rate:g}"] = measure(rate, ticks, args.agent, args.env, args.hog, workdir,
-                                       extra)
+                                       extra, with_probe=not args.no_probe)
     finally:
         if not args.keep:
             shutil.rmtree(workdir, ignore_errors=True)

@@ -214,6 +214,12 @@ class ActorConfig(Section):
         default=0.5, gt=0.0, lt=1.0,
         description="the spin adapts to cover this fraction of measured wake-up latencies")
     cpu: int | None = Field(default=None, ge=0, description="pin the actor to this CPU")
+    backup_ticker: bool = Field(
+        default=True, description="real time: a second ticker on another CPU takes any tick "
+        "the first has not taken backup_after_ms past its deadline (needs 2 CPUs)")
+    backup_after_ms: float = Field(
+        default=1.0, gt=0.0, le=1000.0,
+        description="how late the backup ticker steps in (at most a quarter period)")
     nice: int = Field(default=-5, ge=-20, le=19, description="priority, where allowed")
     realtime_priority: int | None = Field(
         default=50, ge=1, le=99,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -25,6 +26,7 @@ from services.actor.clock import SpinMargin, sleep_until
 from services.actor.experience_log import ExperienceLog
 from services.actor.experience_sender import ExperienceSender
 from services.actor.policy_table import PolicyTable, Row
+from services.actor.tick_board import TickBoard, pin_this_thread, ticker_cpus
 from services.learner.exploration import explore
 from shared.config import ActorConfig
 from shared.messages import Action, Observation, Policy
@@ -49,6 +51,7 @@ class ActorLoop:
         self.rng = np.random.default_rng(cfg.seed)
         self.table = PolicyTable()
         self._cond = threading.Condition()
+        self._tick_lock = threading.Lock()  # one ticker at a time does a tick's work
         self._newest: Observation | None = None
         # The last observation before a restart, so the transition that spans the
         # restart still becomes an experience.
@@ -167,39 +170,76 @@ class ActorLoop:
     # -- real time ---------------------------------------------------------------------
 
     def run_realtime(self) -> None:
+        """Tick at ``rate_hz``; with ``backup_ticker`` a second thread on another CPU takes
+        any tick the first has not taken ``backup_after_ms`` past its deadline."""
         period = 1.0 / self.cfg.rate_hz
-        margin = SpinMargin(self.cfg.spin_us * 1e-6, self.cfg.spin_quantile)
+        board = TickBoard(time.monotonic(), period)
+        primary_cpu, backup_cpu = ticker_cpus(self.cfg.cpu, self.cfg.backup_ticker)
+        # The latest late ticks (a quarter period or more) with their wall-clock times,
+        # so a stall can be matched against what else happened on the machine then.
+        self._stalls: deque[dict[str, float]] = deque(maxlen=32)
+        backup = None
+        if backup_cpu is not None:
+            offset = min(self.cfg.backup_after_ms * 1e-3, period / 4)
+            backup = threading.Thread(target=self._ticker, name="backup-ticker", daemon=True,
+                                      args=(board, backup_cpu, offset, False))
+            backup.start()
+        self.metrics.set("ticker_cpus", [c for c in (primary_cpu, backup_cpu) if c is not None])
+        self._ticker(board, primary_cpu, 0.0, True)
+        if backup is not None:
+            backup.join(timeout=2 * period + 1.0)
+
+    def _ticker(self, board: TickBoard, cpu: int | None, offset: float, primary: bool) -> None:
+        pin_this_thread(cpu)
+        period = board.period
+        # Only the primary spins: the backup's offset already is its tolerance.
+        margin = SpinMargin(self.cfg.spin_us * 1e-6 if primary else 0.0, self.cfg.spin_quantile)
         spin = margin.value
-        start = time.monotonic()
         tick = 0
         while not self.stop.is_set():
-            tick += 1
-            deadline = start + tick * period
-            spin = margin.update(sleep_until(deadline, spin))
+            tick = board.next_tick(tick)
+            deadline = board.deadline(tick)
+            spin = margin.update(sleep_until(deadline + offset, spin))
             woke = time.monotonic()
-            late = woke - deadline
-            if late >= period:  # we slept through whole ticks: count and skip them
-                skipped = int(late // period)
-                self.metrics.inc("deadline_misses", skipped)
-                tick += skipped
-            wait_start = time.monotonic()
-            with self._cond:
-                self.metrics.observe("lock_wait_ms", (time.monotonic() - wait_start) * 1e3)
-                pending = self._pending()
-                if pending is not None:
-                    obs, arrival = pending
-                    self._act(obs, self.table.lookup(obs.state), arrival)
-                else:
-                    self.metrics.inc("idle_ticks")
-            self.sender.poll()  # after the action: batched experiences never delay it
-            done = time.monotonic()
-            if done > deadline + period:
-                self.metrics.inc("deadline_misses")
-            self.metrics.inc("ticks")
-            self.metrics.observe("lateness_ms", late * 1e3)
-            self.metrics.observe("tick_work_ms", (done - woke) * 1e3)
-            if tick % 64 == 0:
+            with self._tick_lock:
+                taken, missed = board.claim(tick, woke)
+                if taken is None:
+                    continue  # the other ticker acted for this one
+                if missed:  # nobody woke for whole periods: count and skip them
+                    self.metrics.inc("deadline_misses", missed)
+                late = woke - deadline
+                tick, deadline = taken, board.deadline(taken)
+                if not primary:
+                    self.metrics.inc("backup_ticks")
+                self._tick(woke, deadline, late, period, primary)
+            if primary and tick % 64 == 0:
                 self.metrics.set("spin_us", round(spin * 1e6, 1))
+
+    def _tick(self, woke: float, deadline: float, late: float, period: float,
+              primary: bool) -> None:
+        """One tick's work: answer the newest observation, then send due experiences."""
+        wait_start = time.monotonic()
+        with self._cond:
+            self.metrics.observe("lock_wait_ms", (time.monotonic() - wait_start) * 1e3)
+            pending = self._pending()
+            if pending is not None:
+                obs, arrival = pending
+                self._act(obs, self.table.lookup(obs.state), arrival)
+            else:
+                self.metrics.inc("idle_ticks")
+        self.sender.poll()  # after the action: batched experiences never delay it
+        done = time.monotonic()
+        if done > deadline + period:
+            self.metrics.inc("deadline_misses")
+        if done - deadline >= period / 4:
+            self._stalls.append({"t": round(time.time() - (done - deadline), 4),
+                                 "late_ms": round(late * 1e3, 3),
+                                 "work_ms": round((done - woke) * 1e3, 3),
+                                 "by": "primary" if primary else "backup"})
+            self.metrics.set("recent_stalls", list(self._stalls))
+        self.metrics.inc("ticks")
+        self.metrics.observe("lateness_ms", late * 1e3)
+        self.metrics.observe("tick_work_ms", (done - woke) * 1e3)
 
     # -- budgeted ----------------------------------------------------------------------
 

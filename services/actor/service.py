@@ -64,7 +64,10 @@ def _recall(path: Path, run: str, env_id: str, log: ExperienceLog) -> Observatio
 
 
 def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> None:
-    priority = apply_priority(cfg.nice, cfg.cpu, cfg.realtime_priority)
+    # With a backup ticker each ticker pins itself (to different CPUs); the process,
+    # and with it the bus's threads, stays free to run anywhere.
+    pin = None if cfg.backup_ticker and cfg.rollouts is None else cfg.cpu
+    priority = apply_priority(cfg.nice, pin, cfg.realtime_priority)
     rt = ServiceRuntime("actor", cfg.id, run, bus, run_dir)
     try:
         rt.log.info("priority: %s", ", ".join(priority) or "default")

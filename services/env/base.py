@@ -28,6 +28,13 @@ class Environment(ABC):
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply ``action``: (next state, reward, terminated, truncated, info)."""
 
+    # ``--env-opt hints=false`` turns a built-in env's seed experiences off.
+    hints_enabled: bool = True
+
     def seed_experiences(self) -> list[Transition]:
         """Transitions given to the learner before the first action (a human's hints)."""
         return []
+
+    def hints(self) -> list[Transition]:
+        """The seed experiences to give the learner: none when they are turned off."""
+        return self.seed_experiences() if self.hints_enabled else []

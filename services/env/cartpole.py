@@ -26,6 +26,7 @@ import numpy as np
 
 from services.env.base import Environment
 from shared.description import EnvSpec, FeatureSpec
+from shared.transition import Transition
 
 ACTION_NAMES = ("push_left", "push_right")
 GRAVITY = 9.8
@@ -122,6 +123,18 @@ class CartPole(Environment):
         u = self._rng.uniform
         self.set_state([u(-0.5, 0.5), u(-0.5, 0.5), u(-0.0625, 0.0625), u(-0.0625, 0.0625)])
         return self._obs(), {}
+
+    def seed_experiences(self) -> list[Transition]:
+        """The reference's four hints near failure, each a noiseless push: the cart at
+        either end of the track, and the pole leaning far either way."""
+        hints = []
+        for state, action in (((-2.4, -0.1, 0.0, 0.0), 0), ((2.4, 0.2, 0.1, 0.2), 1),
+                              ((0.4, 0.3, 0.2, 0.3), 0), ((-0.3, 0.05, -0.2, -0.4), 1)):
+            s2 = euler_step(state, FORCE if action == 1 else -FORCE)
+            done = failed(s2)
+            hints.append(Transition(np.array(state), action, 0.0 if done else 1.0,
+                                    np.array(s2), done))
+        return hints
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._started:

@@ -36,6 +36,7 @@ import numpy as np
 
 from services.env.base import Environment
 from shared.description import EnvSpec, FeatureSpec
+from shared.transition import Transition
 
 NOTHING, THROTTLE_UP, THROTTLE_DOWN, BRAKE_UP, BRAKE_DOWN = range(5)
 ACTION_NAMES = ("nothing", "throttle_up", "throttle_down", "brake_up", "brake_down")
@@ -60,6 +61,7 @@ class CarVelocity(Environment):
                  seed: int | None = None) -> None:
         self.random_targets = bool(random_targets)
         self.lag = bool(lag)
+        self._seed = seed
         self._rng = np.random.default_rng(seed)
         self._spec = EnvSpec(
             name="carvel",
@@ -126,6 +128,29 @@ class CarVelocity(Environment):
         throttle = int(rng.integers(0, THROTTLE_TENTHS + 1))
         self.set_state([target, vel, throttle / 10, 0.0])
         return self._obs(), {}
+
+    def seed_experiences(self) -> list[Transition]:
+        """The reference's 25 random hints: from a random velocity (0..11, real-valued)
+        with either a random throttle or a random brake, one step of each action in turn,
+        the pedals at rest on their targets. Drawn from the env's seed."""
+        rng = np.random.default_rng(self._seed)
+        twin = CarVelocity(random_targets=self.random_targets, lag=self.lag)
+        hints = []
+        for i in range(25):
+            target = (float(rng.integers(0, 12)) if self.random_targets
+                      else float(FIXED_TASK[0]))
+            vel = float(rng.uniform(0.0, 11.0))
+            throttle = brake = 0
+            if rng.random() < 0.5:
+                throttle = int(rng.integers(0, THROTTLE_TENTHS + 1))
+            else:
+                brake = int(rng.integers(0, BRAKE_TENTHS))
+            s = np.array([target, vel, throttle / 10, brake / 10])
+            twin.set_state(s)
+            action = i % 5
+            s2, reward, terminal, _, _ = twin.step(action)
+            hints.append(Transition(s, action, reward, s2, terminal))
+        return hints
 
     def _move_pedals(self) -> None:
         brake_target = self._brake_t / 10

@@ -24,6 +24,7 @@ import numpy as np
 
 from services.env.base import Environment
 from shared.description import EnvSpec, FeatureSpec
+from shared.transition import Transition
 
 ACTION_NAMES = ("left", "none", "right")
 POS_MIN, POS_MAX = -1.2, 0.6
@@ -52,6 +53,7 @@ class MountainCar(Environment):
             raise ValueError(f"delay must be >= 0, got {delay}")
         self.stochastic = bool(stochastic)
         self.delay = int(delay)
+        self._seed = seed
         self._rng = np.random.default_rng(seed)
         self._spec = EnvSpec(
             name="mountaincar",
@@ -87,6 +89,23 @@ class MountainCar(Environment):
         self._seen = deque([(self._pos, self._vel)] * self.delay)
         self._started = True
         self._done = False
+
+    def seed_experiences(self) -> list[Transition]:
+        """The reference's four hints, each a noiseless, undelayed step: a push right that
+        reaches the goal from (0.58, 0.03), and one step of each action from a random state
+        (drawn from the env's seed, so reproducible, and leaving the episodes alone)."""
+        rng = np.random.default_rng(self._seed)
+
+        def hint(pos: float, vel: float, action: int) -> Transition:
+            pos2, vel2 = car_step(pos, vel, float(action - 1))
+            return Transition(np.array([pos, vel]), action, 0.0 if pos2 >= GOAL else -1.0,
+                              np.array([pos2, vel2]), pos2 >= GOAL)
+
+        seeds = [hint(0.58, 0.03, 2)]
+        for action in range(3):
+            seeds.append(hint(float(rng.uniform(POS_MIN, POS_MAX)),
+                              float(rng.uniform(VEL_MIN, VEL_MAX)), action))
+        return seeds
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:

@@ -190,6 +190,12 @@ _REGISTRY: dict[str, tuple[Factory, dict[str, Option]]] = {
 
 ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
 
+# Options every built-in env takes besides its own.
+_COMMON: dict[str, Option] = {
+    "hints": Option(bool, "give the learner the env's seed experiences before the first "
+                          "action (default true; the reference always gives them)"),
+}
+
 
 def env_options(name: str) -> dict[str, Option]:
     """The options ``name`` accepts (raises ValueError for an unknown env)."""
@@ -200,7 +206,8 @@ def _lookup(name: str) -> tuple[Factory, dict[str, Option]]:
     key = name.strip().lower()
     if key not in _REGISTRY:
         raise ValueError(f"unknown env {name!r}; available: {', '.join(ENV_NAMES)}")
-    return _REGISTRY[key]
+    factory, own = _REGISTRY[key]
+    return factory, {**own, **_COMMON}
 
 
 def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Environment:
@@ -230,4 +237,7 @@ def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Env
                 f"env {name!r} option {raw_key!r}: cannot parse {value!r} as "
                 f"{option.kind.__name__} ({exc})"
             ) from exc
-    return factory(parsed, seed)
+    hints = parsed.pop("hints", True)
+    env = factory(parsed, seed)
+    env.hints_enabled = hints
+    return env

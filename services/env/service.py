@@ -115,7 +115,7 @@ class EnvService:
     def _seeds_reply(self, _params: dict[str, str]) -> list[Any]:
         from shared.validation import transitions_to_experiences
 
-        seeds = [*self.env.seed_experiences(), *self.file_seeds]
+        seeds = [*self.env.hints(), *self.file_seeds]
         return [ExperienceBatch(run=self.rt.bus.run, source=f"env/{self.cfg.id}",
                                 experiences=transitions_to_experiences(
                                     seeds, self.rt.bus.run, f"env-{self.cfg.id}"))]

@@ -31,6 +31,7 @@ from services.env.fourrooms import (
     cells_in,
     parse_map,
 )
+from shared.transition import Transition
 
 __all__ = ["ACTION_NAMES", "DOORWAY", "EAST", "GOAL", "NORTH", "NOOP", "SOUTH", "WEST",
            "TwoRooms"]
@@ -68,6 +69,18 @@ class TwoRooms(GridRooms):
         obs, info = super().reset(seed)
         self._pending = deque([NOOP] * self.delay)
         return obs, info
+
+    def seed_experiences(self) -> list[Transition]:
+        """The reference's two hints, each a noiseless move executed at once: south into
+        the goal from (2, 1), and west into the doorway from (2, 6)."""
+        twin = TwoRooms(stochastic=False)
+        hints = []
+        for cell, action in (((2, 1), SOUTH), ((DOORWAY[0], DOORWAY[1] + 1), WEST)):
+            twin.set_state(cell)
+            s2, reward, terminal, _, _ = twin.step(action)
+            hints.append(Transition(np.array(cell, dtype=np.float64), action, reward,
+                                    s2.astype(np.float64), terminal))
+        return hints
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = self._check_step(action)
