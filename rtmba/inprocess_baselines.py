@@ -64,7 +64,7 @@ def make_baseline(name: str, spec: EnvSpec, seed: int | None = 0, **options: Any
 def run_episodes(env: Environment, agent: Any, episodes: int, max_steps: int = 1000,
                  seed: int | None = None) -> list[tuple[float, int]]:
     """(undiscounted return, steps) of each of ``episodes`` episodes."""
-    for t in env.seed_experiences():
+    for t in env.hints():
         agent.absorb([t])
     out: list[tuple[float, int]] = []
     for episode in range(episodes):

@@ -80,7 +80,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                          history=cfg.history, nstates=nstates)
     recent: list[int] = []  # the last k actions, most recent first
     rng = np.random.default_rng(seed + 7919)
-    for t in env.seed_experiences():
+    for t in env.hints():
         model.add(t)
     planner.set_model(model.snapshot(), model.version)
     out = RunResult(seed)
