@@ -194,6 +194,8 @@ ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
 _COMMON: dict[str, Option] = {
     "hints": Option(bool, "give the learner the env's seed experiences before the first "
                           "action (default true; the reference always gives them)"),
+    "bins": Option(int, "the agent sees each continuous feature as its bin index 0..N-1 "
+                        "(the reference's discretization for --nstates); default off"),
 }
 
 
@@ -238,6 +240,16 @@ def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Env
                 f"{option.kind.__name__} ({exc})"
             ) from exc
     hints = parsed.pop("hints", True)
+    bins = parsed.pop("bins", None)
     env = factory(parsed, seed)
     env.hints_enabled = hints
+    if bins is not None:
+        if bins < 1:
+            raise ValueError(f"env {name!r} option 'bins': must be >= 1, got {bins}")
+        if all(f.discrete for f in env.spec.features):
+            raise ValueError(f"env {name!r} option 'bins': the env has no continuous "
+                             "feature to discretize")
+        from services.env.discretized import Discretized
+
+        env = Discretized(env, bins)
     return env

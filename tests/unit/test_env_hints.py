@@ -72,3 +72,32 @@ def test_hints_can_be_turned_off(name: str) -> None:
 def test_a_bad_hints_value_is_named() -> None:
     with pytest.raises(ValueError, match="option 'hints'"):
         make_env("taxi", {"hints": "maybe"}, seed=1)
+
+
+def test_bins_turn_continuous_features_into_bin_indices() -> None:
+    env = make_env("mountaincar", {"bins": "10"}, seed=2)
+    assert [(f.discrete, f.min, f.max) for f in env.spec.features] == [(True, 0, 9)] * 2
+    s, info = env.reset()
+    true = info["true_state"]
+    assert s.tolist() == [float(int((true[0] + 1.2) / 0.18)), float(int((true[1] + 0.07) / 0.014))]
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        s2, r, term, _, info = env.step(int(rng.integers(3)))
+        assert env.spec.state_problem(s2) is None and r in (-1.0, 0.0)
+        if term:
+            env.reset()
+    env.set_state([0.58, 0.03])
+    s2, r, term, _, info = env.step(2)
+    assert term and r == 0.0 and s2[0] == 9 and info["true_state"][0] >= 0.6
+    goal = env.hints()[0]
+    assert goal.terminal and goal.s.tolist() == [9.0, 7.0]
+
+
+def test_bins_keep_discrete_features_and_refuse_a_discrete_env() -> None:
+    env = make_env("carvel", {"bins": "4"}, seed=1)
+    assert env.spec.features[0].max == 12  # target velocity is discrete: unchanged
+    assert env.spec.features[1].max == 3
+    with pytest.raises(ValueError, match="no continuous feature"):
+        make_env("taxi", {"bins": "4"}, seed=1)
+    with pytest.raises(ValueError, match="must be >= 1"):
+        make_env("mountaincar", {"bins": "0"}, seed=1)
