@@ -56,7 +56,8 @@ def _user_env_args(p: argparse.ArgumentParser) -> None:
                    help="gymnasium Box dimension (name or index) range, needed where its "
                         "bounds are infinite (repeatable)")
     p.add_argument("--bins", type=_positive_int, metavar="N",
-                   help="gymnasium Box dimensions as N equal-width integer bins")
+                   help="continuous features (a built-in env's, or gymnasium Box dimensions) "
+                        "as N equal-width integer bins")
     p.add_argument("--decode", metavar="FUNC",
                    help="decoder of a gymnasium Discrete observation into variables: taxi, "
                         "or package.module:function")
