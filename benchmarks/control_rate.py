@@ -50,6 +50,15 @@ def _spin(stop_at: float) -> None:
         x += 1
 
 
+def _ticks_written(run_dir: Path) -> tuple[float, float] | None:
+    """(ticks, the time the actor wrote that count) from its metrics file."""
+    try:
+        m = json.loads((run_dir / "metrics" / "actor.json").read_text())
+        return float(m["ticks"]), float(m["_written"])
+    except (OSError, ValueError, KeyError):
+        return None
+
+
 def actor_pid(run_dir: Path) -> int | None:
     try:
         for s in json.loads((run_dir / "services.json").read_text()):
@@ -85,9 +94,13 @@ def measure(rate: float, ticks: int, agent: str, env: str, hog: int, workdir: Pa
         if probe_proc is not None:
             probe_proc.start()
         t0, c0, s0 = time.monotonic(), sum(proc.cpu_times()[:2]), steal_ms()
+        k0 = _ticks_written(run_dir)
         time.sleep(max(1.0, seconds - 4.0))
         t1, c1, s1 = time.monotonic(), sum(proc.cpu_times()[:2]), steal_ms()
+        k1 = _ticks_written(run_dir)
         cpu["pct"] = 100.0 * (c1 - c0) / (t1 - t0)
+        if k0 and k1 and k1[1] > k0[1]:
+            cpu["ticks_per_s"] = (k1[0] - k0[0]) / (k1[1] - k0[1])
         if s0 is not None and s1 is not None:
             cpu["steal_ms"] = s1 - s0
 
@@ -129,7 +142,9 @@ def measure(rate: float, ticks: int, agent: str, env: str, hog: int, workdir: Pa
         "ticks": actor["ticks"],
         "actor_cpu_pct": round(cpu.get("pct", float("nan")), 2),
         "steal_ms": cpu.get("steal_ms"),  # CPU time the hypervisor took, both CPUs
-        "ticks_per_s": round(actor["ticks"] / max(wall - 1.0, 1e-9), 2),
+        # Over the steady window, from the actor's own reports (its ticks and their times).
+        "ticks_per_s": round(cpu.get("ticks_per_s", actor["ticks"] / max(wall - 1.0, 1e-9)),
+                             2),
         "tick_work_ms_p99": actor.get("tick_work_ms", {}).get("p99"),
         "fallback_actions": actor["fallback_actions"],
         "policy_age_ms_p50": actor.get("policy_age_ms", {}).get("p50"),
