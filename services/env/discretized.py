@@ -21,6 +21,17 @@ from shared.description import EnvSpec, FeatureSpec
 from shared.transition import Transition
 
 
+def bin_indices(x: np.ndarray, low: np.ndarray, high: np.ndarray, counts: np.ndarray
+                ) -> np.ndarray:
+    """Each value's equal-width bin index 0..count-1 over [low, high], where its count is
+    positive; values whose count is 0 pass through unchanged."""
+    binned = counts > 0
+    width = (high - low) / np.maximum(counts, 1)
+    idx = np.floor((x - low) / np.where(binned & (width > 0), width, 1.0))
+    idx = np.clip(idx, 0, np.maximum(counts - 1, 0))
+    return np.where(binned, idx, x)
+
+
 class Discretized(Environment):
     """``inner`` with its continuous features replaced by bin indices."""
 
@@ -32,10 +43,10 @@ class Discretized(Environment):
         if any(b < 1 for b in counts):
             raise ValueError(f"bins must be >= 1, got {counts}")
         self.inner = inner
-        self._continuous = np.array([not f.discrete for f in spec.features])
-        self._counts = np.array(counts, dtype=np.float64)
-        self._lows = spec.lows
-        self._ranges = np.maximum(spec.highs - self._lows, 1e-12)
+        # Discrete features get a count of 0: they pass through.
+        self._counts = np.array([0 if f.discrete else n
+                                 for f, n in zip(spec.features, counts, strict=True)])
+        self._lows, self._highs = spec.lows, spec.highs
         features = tuple(
             FeatureSpec(name=f.name, min=0, max=n - 1, discrete=True) if not f.discrete else f
             for f, n in zip(spec.features, counts, strict=True)
@@ -56,10 +67,8 @@ class Discretized(Environment):
 
     def bin_of(self, state: Any) -> np.ndarray:
         """The state as the agent sees it: continuous features as bin indices."""
-        s = np.asarray(state, dtype=np.float64)
-        idx = np.floor((s - self._lows) / self._ranges * self._counts)
-        idx = np.clip(idx, 0, self._counts - 1)
-        return np.where(self._continuous, idx, s)
+        return bin_indices(np.asarray(state, dtype=np.float64), self._lows, self._highs,
+                           self._counts)
 
     def _info(self, state: np.ndarray, info: dict[str, Any]) -> dict[str, Any]:
         return {"true_state": state, **info}

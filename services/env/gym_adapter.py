@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from services.env.base import Environment
+from services.env.discretized import bin_indices
 from shared.description import EnvSpec, FeatureSpec
 
 # Bounds at or beyond this are treated as infinite (some envs use float32's max).
@@ -369,11 +370,7 @@ class GymEnv(Environment):
                 self.clipped += int(changed.sum())
                 x = np.where(self._clip_mask, clipped, x)
         if self._bins.any():
-            binned = self._bins > 0
-            width = (self._high - self._low) / np.maximum(self._bins, 1)
-            idx = np.floor((x - self._low) / np.where(binned, width, 1.0))
-            idx = np.clip(idx, 0, np.maximum(self._bins - 1, 0))
-            x = np.where(binned, idx, x)
+            x = bin_indices(x, self._low, self._high, self._bins)
         return x
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:

@@ -244,12 +244,13 @@ def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Env
     env = factory(parsed, seed)
     env.hints_enabled = hints
     if bins is not None:
-        if bins < 1:
-            raise ValueError(f"env {name!r} option 'bins': must be >= 1, got {bins}")
         if all(f.discrete for f in env.spec.features):
             raise ValueError(f"env {name!r} option 'bins': the env has no continuous "
                              "feature to discretize")
         from services.env.discretized import Discretized
 
-        env = Discretized(env, bins)
+        try:
+            env = Discretized(env, bins)
+        except ValueError as exc:
+            raise ValueError(f"env {name!r} option 'bins': {exc}") from None
     return env
