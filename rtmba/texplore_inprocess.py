@@ -47,6 +47,8 @@ class RunConfig:
     m5: str = "auto"  # M5 for continuous features ("auto"), "none" or "all"
     continuous_reward: bool = False
     smooth_k: float = 0.0
+    max_states: int | None = None  # the planner's table bound (None: its memory budget)
+    exact_k: float | None = None  # experienced reward/termination over the forest's (None: off)
 
 
 @dataclass
@@ -59,6 +61,8 @@ class RunResult:
     seconds: float = 0.0
     plan_seconds: float = 0.0
     learn_seconds: float = 0.0
+    planner_states: int = 0  # the planner's table at the end
+    evicted_states: int = 0  # states the bounded table dropped
 
     @property
     def cumulative(self) -> float:
@@ -77,7 +81,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
                                                  cfg.ee_visits, cfg.ee_reward, cfg.ee_uncertain,
                                                  cfg.ee_terminal, cfg.ee_noop),
-                         history=cfg.history, nstates=nstates)
+                         history=cfg.history, nstates=nstates, max_states=cfg.max_states,
+                         exact_k=cfg.exact_k)
     recent: list[int] = []  # the last k actions, most recent first
     rng = np.random.default_rng(seed + 7919)
     for t in env.hints():
@@ -112,6 +117,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
             s, _ = env.reset()
             out.starts.append(s.tolist())
     out.seconds = time.perf_counter() - t_start
+    out.planner_states, out.evicted_states = planner.num_states, planner.evicted_states
     return out
 
 
@@ -151,6 +157,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--m5", default="auto", choices=("auto", "none", "all"),
                    help="M5 regression trees for continuous features")
     p.add_argument("--continuous-reward", action="store_true", help="M5 for the reward")
+    p.add_argument("--max-states", type=int, default=None,
+                   help="bound of the planner's state table (default: what fits in 256 MB)")
+    p.add_argument("--exact-k", type=float, default=None,
+                   help="plan with experienced rewards and terminations, weight n / (n + k)")
     args = p.parse_args(argv)
     env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
     nstates = None if args.nstates is None else (
@@ -162,7 +172,8 @@ def main(argv: list[str] | None = None) -> None:
                     ee_noop=args.ee_noop,
                     gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
                     history=args.history, nstates=nstates, m5=args.m5,
-                    continuous_reward=args.continuous_reward)
+                    continuous_reward=args.continuous_reward, max_states=args.max_states,
+                    exact_k=args.exact_k)
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, env_opts or None, seed), cfg, seed)
@@ -176,6 +187,7 @@ def main(argv: list[str] | None = None) -> None:
                               zip(*np.unique(res.rewards, return_counts=True), strict=True)}
             if len(np.unique(res.rewards)) <= 20 else {},
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+            "planner_states": res.planner_states, "evicted_states": res.evicted_states,
         })
         print(json.dumps(results[-1]), flush=True)
     print(json.dumps({"config": asdict(cfg), "cumulative": [r["cumulative"] for r in results]}))

@@ -261,7 +261,9 @@ class PlannerConfig(Section):
     seed: int = Field(default=0, description="rollout randomness")
     options: dict[str, Any] = Field(
         default_factory=dict, description="uct: exploration (greedy, epsilon, vanir), "
-        "variance, novelty, lam, max_depth, slice_s, history, neighbours")
+        "variance, novelty, lam, max_depth, slice_s, history, neighbours, "
+        "max_states (the search table's bound; least recently reached states are dropped), "
+        "exact_k (plan with experienced rewards, weight n / (n + k))")
 
     @field_validator("id")
     @classmethod

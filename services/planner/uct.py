@@ -18,6 +18,11 @@ state plans with reward max(predicted, ``ee_reward``), see :class:`Exploration`)
 cache is refreshed lazily after a model change, when every state's counts are also capped
 (N(s,a) <= 10, N(s) <= 10 x actions) so new information can move the values. The rollout
 loop is jitted.
+
+The table is bounded (``max_states``, by default what fits in ``TABLE_BUDGET_MB``): when it
+is full, the half of the states least recently reached by a rollout is dropped. Rollouts
+through a model's imagined states (a forest predicts each feature on its own, so on many
+features it invents combinations no real path has) would otherwise grow it without end.
 """
 
 from __future__ import annotations
@@ -36,9 +41,11 @@ from shared.snapshots.forest import (
     output_distribution,
     seed_sampler,
     visit_count_core,
+    visit_stats_core,
 )
 
 COUNT_CAP = 10
+TABLE_BUDGET_MB = 256.0  # the default bound on the state table's memory
 OUT_OF_BOUNDS_EPS = 1e-6
 _CHUNK = 32  # rollouts per jitted call when planning against a deadline
 
@@ -111,6 +118,21 @@ def visit_keys(visit_states, key_low, key_scale, key_off, key_radix):
     for q in range(visit_states.shape[0]):
         out[q] = state_key(visit_states[q], key_low, key_scale, key_off, key_radix)
     return out
+
+
+@nb.njit(cache=True)
+def _index_states(states, n, keymap, kp):
+    """Key the first ``n`` rows of ``states`` into ``keymap`` (row index by key)."""
+    for sid in range(n):
+        keymap[state_key(states[sid], kp[0], kp[1], kp[2], kp[3])] = sid
+
+
+def default_max_states(width: int, num_actions: int) -> int:
+    """How many states fit in ``TABLE_BUDGET_MB``: a state of ``width`` values (features and
+    history) costs its row, 6 per-action numbers and 2 int32 per (action, feature), plus
+    about 64 bytes of key map."""
+    per_state = 8 * width + 8 * 3 + 8 * 6 * num_actions + 8 * num_actions * width + 64
+    return max(int(TABLE_BUDGET_MB * 2**20 / per_state), 4096)
 
 
 @nb.njit(cache=True)
@@ -197,6 +219,15 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
         for q in range(n):
             t += buf_v[q] * buf_p[q]
         t = min(max(t, 0.0), 1.0)
+    if fparams[10] >= 0.0:  # exact_k: blend in what was seen in this state
+        key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
+        n_seen, r_sum, t_sum = visit_stats_core(key, a, ee[0], visit_start, ee[1], ee[2],
+                                                ee[3])
+        if n_seen > 0 and not np.isnan(r_sum):
+            w = n_seen / (n_seen + fparams[10])
+            r = w * r_sum / n_seen + (1.0 - w) * r
+            if episodic:
+                t = w * t_sum / n_seen + (1.0 - w) * t
     bonus = fparams[3] * dis_total
     if fparams[4] != 0.0:
         bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows, highs)
@@ -319,11 +350,27 @@ class UCTPlanner:
         history: int = 0,
         nstates: int | list[int] | tuple[int, ...] = 10,
         capacity: int = 1024,
+        max_states: int | None = None,
+        exact_k: float | None = None,
     ) -> None:
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
         if max_depth < 1:
             raise ValueError(f"max_depth must be >= 1, got {max_depth}")
+        if max_states is None:
+            max_states = default_max_states(spec.dim + history, spec.num_actions)
+        if max_states < 4 * (max_depth + 1):
+            raise ValueError(f"max_states must be at least 4 x (max_depth + 1) = "
+                             f"{4 * (max_depth + 1)} so one rollout fits after an eviction, "
+                             f"got {max_states}")
+        if exact_k is not None and not exact_k >= 0:
+            raise ValueError(f"exact_k must be >= 0 (or None: off), got {exact_k}")
+        self.max_states = int(max_states)
+        # Experienced outcomes over generalised ones: a (state, action) seen n times in that
+        # (discretised) state plans with its observed mean reward and termination weighted
+        # n / (n + exact_k) against the forest's prediction. None: the forest alone.
+        self.exact_k = exact_k
+        self.evicted_states = 0  # states dropped from the full table, in all
         self.spec = spec
         self.gamma, self.lam, self.max_depth = gamma, lam, max_depth
         self.exploration = exploration or Exploration()
@@ -349,7 +396,7 @@ class UCTPlanner:
             radix.append(self.num_actions + 1)
         self._kp = (np.array(low), np.array(scale), np.array(off), np.array(radix, np.int64))
         self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
-        self._alloc(capacity)
+        self._alloc(min(capacity, self.max_states))
         self._pool_v = np.zeros(1 << 16)
         self._pool_c = np.zeros(1 << 16)
         # counters: states used, pool used, rollout stamp, model version, simulated steps
@@ -362,8 +409,10 @@ class UCTPlanner:
         ee_reward = spec.reward_max if ex.ee_reward is None else ex.ee_reward
         self._fparams = np.array([gamma, lam, max(spec.reward_range, 1.0) / (1.0 - gamma),
                                   ex.variance, ex.novelty, float(ex.ee_visits), ee_reward,
-                                  ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop])
-        self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+                                  ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop,
+                                  -1.0 if exact_k is None else float(exact_k)])
+        # Real visits by planner key: keys, counts, reward sums, termination sums.
+        self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
         self._snapshot: ForestSnapshot | None = None
         self.model_version: Any = None
 
@@ -375,19 +424,37 @@ class UCTPlanner:
         self._ns = np.ones(cap)
         self._stamp = np.zeros(cap, np.int64)
         self._rootcnt = np.zeros(cap, np.int64)
+        # Pool offsets and lengths in int32: they are most of a state's bytes.
         self._cache = (np.full((cap, a), -1, np.int64), np.zeros((cap, a)), np.zeros((cap, a)),
-                       np.zeros((cap, a)), np.zeros((cap, a, self.dim), np.int64),
-                       np.zeros((cap, a, self.dim), np.int64))
+                       np.zeros((cap, a)), np.zeros((cap, a, self.dim), np.int32),
+                       np.zeros((cap, a, self.dim), np.int32))
+
+    def _table(self) -> tuple[np.ndarray, ...]:
+        return (self._states, self._q, self._nsa, self._ns, self._stamp, self._rootcnt,
+                *self._cache)
 
     def _grow_states(self) -> None:
-        old = (self._states, self._q, self._nsa, self._ns, self._stamp, self._rootcnt,
-               *self._cache)
+        """Double the table up to ``max_states``; once there, evict instead."""
         n = self._states.shape[0]
-        self._alloc(2 * n)
-        new = (self._states, self._q, self._nsa, self._ns, self._stamp, self._rootcnt,
-               *self._cache)
-        for o, w in zip(old, new, strict=True):
+        if n >= self.max_states:
+            self._evict()
+            return
+        old = self._table()
+        self._alloc(min(2 * n, self.max_states))
+        for o, w in zip(old, self._table(), strict=True):
             w[:n] = o
+
+    def _evict(self) -> None:
+        """Keep the half of the states a rollout reached most recently (the root, reached
+        by every rollout, always stays); the rest and their values are forgotten."""
+        n = int(self._counters[0])
+        keep = np.sort(np.argsort(self._stamp[:n], kind="stable")[n - n // 2:])
+        for arr in self._table():
+            arr[: keep.size] = arr[keep]
+        self._counters[0] = keep.size
+        self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
+        _index_states(self._states, keep.size, self._keymap, self._kp)
+        self.evicted_states += n - keep.size
 
     def _grow_pool(self) -> None:
         self._pool_v = np.concatenate([self._pool_v, np.zeros_like(self._pool_v)])
@@ -410,8 +477,9 @@ class UCTPlanner:
         self._snapshot = snap
         self.model_version = version
         self._arrs = snap.arrays()
-        if self.exploration.ee_visits > 0:
-            self._ee = (visit_keys(snap.visit_states, *self._kp), snap.visit_counts)
+        if self.exploration.ee_visits > 0 or self.exact_k is not None:
+            self._ee = (visit_keys(snap.visit_states, *self._kp), snap.visit_counts,
+                        snap.visit_rewards, snap.visit_terms)
         self._need = max(1, snap.n_trees * snap.max_leaf_size)
         self._counters[3] += 1  # every cached prediction is now stale
         self._counters[1] = 0  # so the pool can be reused from the start

@@ -20,7 +20,8 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "novelty": float, "lam": float, "max_depth": int,
                             "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
-                            "ee_terminal": bool, "ee_noop": float, "publish_s": float}
+                            "ee_terminal": bool, "ee_noop": float, "publish_s": float,
+                            "max_states": int, "exact_k": float}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 # nstates: bins per continuous feature for the value table, a number or one per feature
@@ -113,7 +114,8 @@ class UCTCore:
         self.planner = UCTPlanner(spec, gamma=cfg.gamma, lam=opts.get("lam", 0.1),
                                   max_depth=opts.get("max_depth", 200), seed=cfg.seed,
                                   exploration=exploration, history=self.history,
-                                  nstates=self.nstates)
+                                  nstates=self.nstates, max_states=opts.get("max_states"),
+                                  exact_k=opts.get("exact_k"))
         self._model_version = 0
         self._has_model = False
         self._done_here = 0
@@ -128,6 +130,11 @@ class UCTCore:
     @property
     def updates(self) -> int:
         return self._updates
+
+    def table_stats(self) -> dict[str, int]:
+        """The search table's size and the states it has dropped at its bound."""
+        return {"table_states": self.planner.num_states,
+                "evicted_states": self.planner.evicted_states}
 
     @property
     def busy(self) -> bool:

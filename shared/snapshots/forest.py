@@ -16,7 +16,10 @@ actions one-hot (most recent first).
 Novelty (TEXPLORE-VANIR) needs the real experience: ``visit_states`` are the distinct states
 where each action was taken, grouped by action: rows ``visit_start[a]:visit_start[a + 1]``;
 ``visit_counts`` (optional in :meth:`ForestSnapshot.from_dict`, ones when absent) says how
-many times each of those (state, action) pairs was experienced (explicit exploration).
+many times each of those (state, action) pairs was experienced (explicit exploration);
+``visit_rewards`` and ``visit_terms`` (optional, NaN when absent) the sums of their observed
+rewards and terminations, so a planner can trust what was seen in a state over what the
+forest generalises there.
 
 M5 outputs (continuous features, optionally the reward): ``output_kind[o]`` is 0 for a C4.5
 output (the trees above) and 1 for an M5 regression-tree output, whose trees are stacked in
@@ -62,6 +65,8 @@ _ARRAYS: dict[str, tuple[Any, int]] = {
 # Optional arrays: absent from a dict, they take a default built from the others.
 _OPTIONAL: dict[str, tuple[Any, int]] = {
     "visit_counts": (np.int64, 1),
+    "visit_rewards": (np.float64, 1),
+    "visit_terms": (np.float64, 1),
     "output_kind": (np.int8, 1),
     "m5_root": (np.int32, 2),
     "m5_feature": (np.int32, 1),
@@ -113,6 +118,8 @@ class ForestSnapshot:
     visit_states: np.ndarray
     visit_start: np.ndarray
     visit_counts: np.ndarray | None = None  # None: each visited pair counted once
+    visit_rewards: np.ndarray | None = None  # None: unknown (NaN)
+    visit_terms: np.ndarray | None = None  # None: unknown (NaN)
     # M5 outputs (None: every output is C4.5), see the module docstring.
     output_kind: np.ndarray | None = None
     m5_root: np.ndarray | None = None
@@ -130,7 +137,10 @@ class ForestSnapshot:
             object.__setattr__(self, "visit_counts",
                                np.ones(self.visit_states.shape[0], dtype=np.int64))
         n_out = self.n_outputs
+        n_visits = self.visit_states.shape[0]
         defaults = {
+            "visit_rewards": lambda: np.full(n_visits, np.nan),
+            "visit_terms": lambda: np.full(n_visits, np.nan),
             "output_kind": lambda: np.zeros(n_out, np.int8),
             "m5_root": lambda: np.full((n_out, self.n_trees), -1, np.int32),
             "m5_feature": lambda: np.empty(0, np.int32),
@@ -285,6 +295,12 @@ class ForestSnapshot:
         vc = self.visit_counts
         if vc is None or vc.shape != (self.visit_states.shape[0],) or np.any(vc < 1):
             return "visit_counts must be one count >= 1 per row of visit_states"
+        for k in ("visit_rewards", "visit_terms"):
+            v = getattr(self, k)
+            if v.shape != (self.visit_states.shape[0],) or np.any(np.isinf(v)):
+                return f"{k} must be one finite sum (or NaN: unknown) per row of visit_states"
+        if np.any(self.visit_terms < 0) or np.any(self.visit_terms > vc):
+            return "visit_terms must be between 0 and the row's visit count"
         return self._m5_problem()
 
     def _m5_problem(self) -> str | None:  # noqa: C901
@@ -575,6 +591,21 @@ def visit_count_core(key, action, visit_keys, visit_start, visit_counts):
         if visit_keys[q] == key:
             n += visit_counts[q]
     return n
+
+
+@nb.njit(cache=True)
+def visit_stats_core(key, action, visit_keys, visit_start, visit_counts, visit_rewards,
+                     visit_terms):
+    """(experiences, reward sum, termination sum) of (a state with ``key``, ``action``)."""
+    n = 0
+    r = 0.0
+    t = 0.0
+    for q in range(visit_start[action], visit_start[action + 1]):
+        if visit_keys[q] == key:
+            n += visit_counts[q]
+            r += visit_rewards[q]
+            t += visit_terms[q]
+    return n, r, t
 
 
 @nb.njit(cache=True)

@@ -153,3 +153,25 @@ def test_incremental_snapshot_equals_a_fresh_flattening() -> None:
             fresh = m.snapshot().to_dict()
             for key, v in fresh.items():
                 assert np.array_equal(np.asarray(inc[key]), np.asarray(v)), (k, key)
+
+
+def test_visit_sums_hold_each_pairs_rewards_and_terminations(model: TexploreModel) -> None:
+    snap = model.snapshot()
+    raw_s, raw_a = np.array(model._raw["s"]), np.array(model._raw["a"])  # noqa: SLF001
+    raw_r = np.array(model._raw["r"])  # noqa: SLF001
+    raw_t = np.array(model._raw["terminal"], dtype=float)  # noqa: SLF001
+    assert snap.visit_rewards.sum() == pytest.approx(raw_r.sum())
+    assert snap.visit_terms.sum() == raw_t.sum()
+    for a in range(snap.num_actions):
+        lo, hi = snap.visit_start[a], snap.visit_start[a + 1]
+        for q in range(lo, min(hi, lo + 5)):
+            mine = (raw_a == a) & np.all(raw_s == snap.visit_states[q], axis=1)
+            assert snap.visit_rewards[q] == pytest.approx(raw_r[mine].sum())
+            assert snap.visit_terms[q] == raw_t[mine].sum()
+    d = snap.to_dict()
+    back = ForestSnapshot.from_dict(d)
+    assert np.array_equal(back.visit_rewards, snap.visit_rewards)
+    old = {k: v for k, v in d.items() if k not in ("visit_rewards", "visit_terms")}
+    assert np.all(np.isnan(ForestSnapshot.from_dict(old).visit_rewards))
+    with pytest.raises(ValueError, match="visit_terms"):
+        ForestSnapshot.from_dict(_broken(d, "visit_terms", d["visit_counts"] + 1.0))

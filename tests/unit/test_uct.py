@@ -174,3 +174,97 @@ def test_explicit_exploration_is_optimistic_about_untried_pairs_only() -> None:
     many.set_model(snap, 1)
     many.plan([2], max_rollouts=2000)
     assert many.q_values([2]).min() >= 5.0  # x = 2: 10 tries each, fewer than 20
+
+
+# A 1-D random walk over 0..999: right goes 1-3 steps up and earns 1, left 1-3 down and earns
+# 0. Rollouts of depth 40 from the middle reach far more states than a bound of 4 x 41 holds.
+WALK = EnvSpec(name="walk", num_actions=2, features=(FeatureSpec(name="x", min=0, max=999),),
+               reward_min=0.0, reward_max=1.0, stochastic=True, episodic=False)
+
+
+def _walk_model() -> TexploreModel:
+    model = TexploreModel(WALK, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    data = []
+    for x in range(100, 900, 7):
+        s = np.array([float(x)])
+        step = 1 + x % 3
+        data += [Transition(s, 1, 1.0, s + step, False), Transition(s, 0, 0.0, s - step, False)]
+    model.add_batch(data)
+    return model
+
+
+def test_a_full_table_drops_its_least_recently_reached_states() -> None:
+    bound = 4 * 41
+    planner = UCTPlanner(WALK, gamma=0.9, max_depth=40, seed=2, max_states=bound, capacity=16)
+    planner.set_model(_walk_model(), 1)
+    root = np.array([500.0])
+    peak = 0
+    for start in (*range(150, 900, 100), 500):  # roots far apart fill the table anew
+        for _ in range(8):
+            planner.plan(np.array([float(start)]), max_rollouts=25)
+            peak = max(peak, planner.num_states)
+    assert peak <= bound
+    assert planner.evicted_states > 0
+    # The last root survived every eviction and still knows right is better.
+    assert planner.rollouts_from(root) > 0
+    q = planner.q_values(root)
+    assert q[1] > q[0]
+
+
+def test_an_unbounded_walk_keeps_every_state() -> None:
+    planner = UCTPlanner(WALK, gamma=0.9, max_depth=40, seed=2, capacity=16)
+    planner.set_model(_walk_model(), 1)
+    for start in range(150, 900, 100):
+        planner.plan(np.array([float(start)]), max_rollouts=200)
+    assert planner.evicted_states == 0 and planner.num_states > 4 * 41
+
+
+def test_max_states_too_small_for_one_rollout_is_refused() -> None:
+    with pytest.raises(ValueError, match="max_states"):
+        UCTPlanner(WALK, max_depth=40, max_states=100)
+
+
+def _with_visit_sums(snap, action: int, x: float, reward_each: float, term_each: float):
+    """``snap`` claiming that every experience of (x, action) earned ``reward_each`` and
+    ended the task with ``term_each``: what was seen, where the forest generalised else."""
+    import dataclasses
+
+    rows = np.arange(snap.visit_start[action], snap.visit_start[action + 1])
+    q = rows[snap.visit_states[rows, 0] == x][0]
+    rewards, terms = snap.visit_rewards.copy(), snap.visit_terms.copy()
+    rewards[q] = reward_each * snap.visit_counts[q]
+    terms[q] = term_each * snap.visit_counts[q]
+    return dataclasses.replace(snap, visit_rewards=rewards, visit_terms=terms), \
+        int(snap.visit_counts[q])
+
+
+def test_experienced_rewards_are_blended_by_their_count() -> None:
+    # gamma 0: Q(s, a) converges to the planned immediate reward itself.
+    # Seen: +0.4 where the forest says +1 (still the best action, so UCT keeps sampling it).
+    snap, n = _with_visit_sums(_exact_model().snapshot(), 1, 3.0, 0.4, 0.0)
+    forest = UCTPlanner(SPEC, gamma=0.0, max_depth=5, seed=3)
+    blend = UCTPlanner(SPEC, gamma=0.0, max_depth=5, seed=3, exact_k=2.0)
+    for p in (forest, blend):
+        p.set_model(snap, 1)
+        p.plan([3], max_rollouts=4000)
+    assert forest.q_values([3])[1] == pytest.approx(1.0, abs=0.02)  # the forest's +1
+    w = n / (n + 2.0)
+    assert blend.q_values([3])[1] == pytest.approx(w * 0.4 + (1 - w) * 1.0, abs=0.02)
+
+
+def test_experienced_terminations_end_the_rollout() -> None:
+    # Seen: left from x = 1 always ended the task with +2 (the forest: it moves to x = 0).
+    snap, _ = _with_visit_sums(_exact_model().snapshot(), 0, 1.0, 2.0, 1.0)
+    forest = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=3)
+    seen = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=3, exact_k=0.0)
+    for p in (forest, seen):
+        p.set_model(snap, 1)
+        p.plan([1], max_rollouts=4000)
+    assert seen.q_values([1])[0] == pytest.approx(2.0, abs=1e-6)
+    # The forest's rollouts go on past x = 0 (to the +1 per step on the right).
+    assert forest.q_values([1])[0] > 3.0
+
+
+def test_exact_k_must_not_be_negative() -> None:
+    with pytest.raises(ValueError, match="exact_k"):
+        UCTPlanner(SPEC, exact_k=-1.0)

@@ -192,10 +192,17 @@ class TexploreModel:
         for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
                         (s, a, float(t.r), s2, bool(t.terminal), h), strict=True):
             self._raw[k].append(v)
-        self._visits[a].setdefault((s + 0.0).tobytes(), [s, 0])[1] += 1
+        self._count_visit(a, s, float(t.r), bool(t.terminal))
         if self.history:
             self._recent = [] if t.terminal else [a, *self._recent][: self.history]
         self.version += 1
+
+    def _count_visit(self, a: int, s: np.ndarray, r: float, terminal: bool) -> None:
+        """Per action and distinct real state: [state, count, reward sum, terminations]."""
+        entry = self._visits[a].setdefault((s + 0.0).tobytes(), [s, 0, 0.0, 0.0])
+        entry[1] += 1
+        entry[2] += r
+        entry[3] += float(terminal)
 
     # -- prediction (in memory; the snapshot's jitted inference gives the same answer) -----
 
@@ -319,6 +326,8 @@ class TexploreModel:
         visit_rows = [np.array([e[0] for e in v.values()]).reshape(-1, self.dim)
                       for v in self._visits]
         visit_counts = np.array([e[1] for v in self._visits for e in v.values()], np.int64)
+        visit_sums = np.array([e[2:] for v in self._visits for e in v.values()],
+                              np.float64).reshape(-1, 2)
         return ForestSnapshot(
             dim=self.dim, num_actions=self.num_actions, history=self.history,
             n_trees=self.n_trees, relative=int(self.relative), episodic=int(self.spec.episodic),
@@ -331,7 +340,8 @@ class TexploreModel:
             leaf_values=cat(7, np.float64), leaf_probs=cat(8, np.float64),
             visit_states=np.concatenate(visit_rows) if self._n else np.empty((0, self.dim)),
             visit_start=np.r_[0, np.cumsum([r.shape[0] for r in visit_rows])].astype(np.int64),
-            visit_counts=visit_counts,
+            visit_counts=visit_counts, visit_rewards=visit_sums[:, 0],
+            visit_terms=visit_sums[:, 1],
             output_kind=self.kinds.copy(), m5_root=m5_root,
             m5_feature=m5cat(0, np.int32), m5_threshold=m5cat(1, np.float64),
             m5_left=m5cat(2, np.int32), m5_right=m5cat(3, np.int32),
@@ -398,7 +408,7 @@ class TexploreModel:
                             (s[i], int(a[i]), float(r[i]), s2[i], bool(term[i]), h[i]),
                             strict=True):
                 self._raw[k].append(v)
-            self._visits[int(a[i])].setdefault((s[i] + 0.0).tobytes(), [s[i].copy(), 0])[1] += 1
+            self._count_visit(int(a[i]), s[i].copy(), float(r[i]), bool(term[i]))
         self._n = n
         outs = [s2[:, f] - s[:, f] if self.relative else s2[:, f] for f in range(self.dim)]
         outs.append(r.astype(np.float64))
