@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> None:
                    help="M5 regression trees for continuous features")
     p.add_argument("--continuous-reward", action="store_true", help="M5 for the reward")
     p.add_argument("--max-states", type=int, default=None,
-                   help="bound of the planner's state table (default: what fits in 256 MB)")
+                   help="bound of the planner's state table (default: what fits in 128 MB)")
     p.add_argument("--exact-k", type=float, default=None,
                    help="plan with experienced rewards and terminations, weight n / (n + k)")
     args = p.parse_args(argv)

@@ -45,7 +45,7 @@ from shared.snapshots.forest import (
 )
 
 COUNT_CAP = 10
-TABLE_BUDGET_MB = 256.0  # the default bound on the state table's memory
+TABLE_BUDGET_MB = 128.0  # the default bound on the state table's memory
 OUT_OF_BOUNDS_EPS = 1e-6
 _CHUNK = 32  # rollouts per jitted call when planning against a deadline
 
