@@ -349,7 +349,6 @@ class UCTPlanner:
         exploration: Exploration | None = None,
         history: int = 0,
         nstates: int | list[int] | tuple[int, ...] = 10,
-        capacity: int = 1024,
         max_states: int | None = None,
         exact_k: float | None = None,
     ) -> None:
@@ -396,7 +395,7 @@ class UCTPlanner:
             radix.append(self.num_actions + 1)
         self._kp = (np.array(low), np.array(scale), np.array(off), np.array(radix, np.int64))
         self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
-        self._alloc(min(capacity, self.max_states))
+        self._alloc(self.max_states)
         self._pool_v = np.zeros(1 << 16)
         self._pool_c = np.zeros(1 << 16)
         # counters: states used, pool used, rollout stamp, model version, simulated steps
@@ -417,32 +416,24 @@ class UCTPlanner:
         self.model_version: Any = None
 
     def _alloc(self, cap: int) -> None:
+        """The whole table at once, all zeros: the OS maps zeroed pages only when a row is
+        first written, so memory grows with the states reached, and never by copying."""
         d, a = self.dim + self.history, self.num_actions
         self._states = np.zeros((cap, d))
         self._q = np.zeros((cap, a))
-        self._nsa = np.ones((cap, a))
-        self._ns = np.ones(cap)
+        self._nsa = np.zeros((cap, a))  # a row's counts are set when its state is added
+        self._ns = np.zeros(cap)
         self._stamp = np.zeros(cap, np.int64)
         self._rootcnt = np.zeros(cap, np.int64)
-        # Pool offsets and lengths in int32: they are most of a state's bytes.
-        self._cache = (np.full((cap, a), -1, np.int64), np.zeros((cap, a)), np.zeros((cap, a)),
+        # Cached prediction versions start at 0, always stale (set_model makes it >= 1);
+        # pool offsets and lengths in int32: they are most of a state's bytes.
+        self._cache = (np.zeros((cap, a), np.int64), np.zeros((cap, a)), np.zeros((cap, a)),
                        np.zeros((cap, a)), np.zeros((cap, a, self.dim), np.int32),
                        np.zeros((cap, a, self.dim), np.int32))
 
     def _table(self) -> tuple[np.ndarray, ...]:
         return (self._states, self._q, self._nsa, self._ns, self._stamp, self._rootcnt,
                 *self._cache)
-
-    def _grow_states(self) -> None:
-        """Double the table up to ``max_states``; once there, evict instead."""
-        n = self._states.shape[0]
-        if n >= self.max_states:
-            self._evict()
-            return
-        old = self._table()
-        self._alloc(min(2 * n, self.max_states))
-        for o, w in zip(old, self._table(), strict=True):
-            w[:n] = o
 
     def _evict(self) -> None:
         """Keep the half of the states a rollout reached most recently (the root, reached
@@ -522,7 +513,7 @@ class UCTPlanner:
                 self._path_sid, self._path_a, self._path_r, self._path_first, self._ee)
             total += int(done)
             if status == 1:
-                self._grow_states()
+                self._evict()
             elif status == 2:
                 self._grow_pool()
         return total

@@ -195,7 +195,7 @@ def _walk_model() -> TexploreModel:
 
 def test_a_full_table_drops_its_least_recently_reached_states() -> None:
     bound = 4 * 41
-    planner = UCTPlanner(WALK, gamma=0.9, max_depth=40, seed=2, max_states=bound, capacity=16)
+    planner = UCTPlanner(WALK, gamma=0.9, max_depth=40, seed=2, max_states=bound)
     planner.set_model(_walk_model(), 1)
     root = np.array([500.0])
     peak = 0
@@ -212,7 +212,7 @@ def test_a_full_table_drops_its_least_recently_reached_states() -> None:
 
 
 def test_an_unbounded_walk_keeps_every_state() -> None:
-    planner = UCTPlanner(WALK, gamma=0.9, max_depth=40, seed=2, capacity=16)
+    planner = UCTPlanner(WALK, gamma=0.9, max_depth=40, seed=2)
     planner.set_model(_walk_model(), 1)
     for start in range(150, 900, 100):
         planner.plan(np.array([float(start)]), max_rollouts=200)
