@@ -10,10 +10,12 @@ Episodes are capped at ``max_steps_per_episode`` (a capped episode is not termin
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import resource
 import time
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -58,6 +60,8 @@ class RunResult:
     returns: list[float] = field(default_factory=list)
     starts: list[list[float]] = field(default_factory=list)  # each episode's first state
     lengths: list[int] = field(default_factory=list)  # each finished episode's steps
+    terminals: list[bool] = field(default_factory=list)  # each finished episode ended the task
+    ends_s: list[float] = field(default_factory=list)  # each finished episode's end, since start
     seconds: float = 0.0
     plan_seconds: float = 0.0
     learn_seconds: float = 0.0
@@ -112,6 +116,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
         if terminated or ep_steps >= cfg.max_steps_per_episode:
             out.returns.append(ep_return)
             out.lengths.append(ep_steps)
+            out.terminals.append(bool(terminated))
+            out.ends_s.append(time.perf_counter() - t_start)
             ep_return, ep_steps = 0.0, 0
             recent = []
             s, _ = env.reset()
@@ -119,6 +125,29 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     out.seconds = time.perf_counter() - t_start
     out.planner_states, out.evicted_states = planner.num_states, planner.evicted_states
     return out
+
+
+def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunResult,
+                  cfg: RunConfig) -> None:
+    """``path/episodes.csv`` and ``config.toml`` as ``rtmba run`` writes them, so ``rtmba
+    plot`` and ``rtmba summary`` read an in-process run like a bus run; and ``result.json``
+    (the settings and every step's reward)."""
+    path.mkdir(parents=True, exist_ok=True)
+    with (path / "episodes.csv").open("w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(["episode", "reward", "steps", "wall_s", "terminal", "total_steps"])
+        total = 0
+        for i, (ret, n, term, end) in enumerate(zip(res.returns, res.lengths, res.terminals,
+                                                    res.ends_s, strict=True)):
+            total += n
+            out.writerow([i + 1, ret, n, round(end, 3), int(term), total])
+    opts = "".join(f"{k} = {json.dumps(v)}\n" for k, v in env_opts.items())
+    (path / "config.toml").write_text(
+        f'[run]\nagent = "texplore"\nseed = {res.seed}\n\n[env]\nname = "{env_name}"\n'
+        + (f"\n[env.options]\n{opts}" if opts else ""))
+    (path / "result.json").write_text(json.dumps(
+        {"config": asdict(cfg), "seed": res.seed, "cumulative": res.cumulative,
+         "returns": res.returns, "rewards": res.rewards}))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -159,6 +188,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--continuous-reward", action="store_true", help="M5 for the reward")
     p.add_argument("--max-states", type=int, default=None,
                    help="bound of the planner's state table (default: what fits in 128 MB)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="write DIR/seed<S>/ (episodes.csv, config.toml, result.json) per seed, "
+                        "readable by rtmba plot and rtmba summary")
     p.add_argument("--exact-k", type=float, default=None,
                    help="plan with experienced rewards and terminations, weight n / (n + k)")
     args = p.parse_args(argv)
@@ -177,6 +209,8 @@ def main(argv: list[str] | None = None) -> None:
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, env_opts or None, seed), cfg, seed)
+        if args.out is not None:
+            write_run_dir(args.out / f"seed{seed}", args.env, env_opts, res, cfg)
         results.append({
             "seed": seed, "cumulative": res.cumulative, "episodes": len(res.returns),
             "returns": res.returns, "seconds": round(res.seconds, 1),

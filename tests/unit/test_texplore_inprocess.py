@@ -1,0 +1,39 @@
+"""The in-process TEXPLORE runner: its run directories read like a bus run's."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rtmba.plots import read_run_dir
+from rtmba.texplore_inprocess import RunConfig, main, run
+from services.env.registry import make_env
+
+
+def test_a_short_run_counts_every_step_and_closes_its_episodes() -> None:
+    cfg = RunConfig(steps=120, rollouts=5, max_steps_per_episode=30)
+    res = run(make_env("tworooms", None, 4), cfg, 4)
+    assert len(res.rewards) == 120
+    assert sum(res.lengths) <= 120 and len(res.lengths) >= 3  # the 30-step cap closes them
+    assert len(res.returns) == len(res.terminals) == len(res.ends_s) == len(res.lengths)
+    assert res.ends_s == sorted(res.ends_s)
+    done = 0
+    for ret, n in zip(res.returns, res.lengths, strict=True):
+        assert ret == sum(res.rewards[done:done + n])
+        done += n
+
+
+def test_out_writes_run_dirs_that_plot_and_summary_read(tmp_path: Path, capsys) -> None:
+    main(["--env", "tworooms", "--env-opt", "delay=1", "--steps", "150", "--rollouts", "5",
+          "--max-steps", "40", "--seeds", "2", "3", "--out", str(tmp_path)])
+    for seed in (2, 3):
+        d = tmp_path / f"seed{seed}"
+        got = read_run_dir(d)
+        assert got is not None
+        assert (got.agent, got.env, got.seed) == ("texplore", "tworooms", seed)
+        result = json.loads((d / "result.json").read_text())
+        assert len(result["rewards"]) == 150
+        assert got.rewards == result["returns"] and len(got.rewards) >= 3
+        assert sum(got.steps) <= 150
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(last["cumulative"]) == 2
