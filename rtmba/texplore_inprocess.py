@@ -47,7 +47,7 @@ class RunConfig:
     history: int = 0  # last k actions in the model's input and the planner's state
     nstates: int | list[int] | None = None  # planner bins (None: 10, car bins on carvel)
     m5: str = "auto"  # M5 for continuous features ("auto"), "none" or "all"
-    continuous_reward: bool = False
+    continuous_reward: bool | None = None  # M5 for the reward (None: the env's description)
     smooth_k: float = 0.0
     max_states: int | None = None  # the planner's table bound (None: its memory budget)
     exact_k: float | None = None  # experienced reward/termination over the forest's (None: off)
@@ -79,7 +79,9 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
 
     model = TexploreModel(spec, n_trees=cfg.n_trees, relative=cfg.relative, seed=seed,
                           history=cfg.history, m5=cfg.m5,
-                          continuous_reward=cfg.continuous_reward, smooth_k=cfg.smooth_k)
+                          continuous_reward=spec.reward_continuous
+                          if cfg.continuous_reward is None else cfg.continuous_reward,
+                          smooth_k=cfg.smooth_k)
     nstates = cfg.nstates if cfg.nstates is not None else DEFAULT_NSTATES.get(spec.name, 10)
     planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
@@ -185,7 +187,9 @@ def main(argv: list[str] | None = None) -> None:
                    help="planner bins: one number or one per feature")
     p.add_argument("--m5", default="auto", choices=("auto", "none", "all"),
                    help="M5 regression trees for continuous features")
-    p.add_argument("--continuous-reward", action="store_true", help="M5 for the reward")
+    p.add_argument("--continuous-reward", action=argparse.BooleanOptionalAction, default=None,
+                   help="M5 for the reward (default: when the env's description says the "
+                        "reward is real-valued, as carvel's does)")
     p.add_argument("--max-states", type=int, default=None,
                    help="bound of the planner's state table (default: what fits in 128 MB)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",

@@ -52,6 +52,10 @@ class EnvSpec(BaseModel):
     reward_max: float
     stochastic: bool = True
     episodic: bool = True
+    # The reward is real-valued (a function of continuous quantities, e.g. -10 |v - v*|)
+    # rather than a few distinct values: model learners then regress it instead of
+    # classifying every distinct value seen.
+    reward_continuous: bool = False
 
     @field_validator("reward_min", "reward_max")
     @classmethod

@@ -77,6 +77,7 @@ class CarVelocity(Environment):
             ),
             reward_min=REWARD_SCALE * V_MAX,
             reward_max=0.0,
+            reward_continuous=True,
             stochastic=self.lag,
             episodic=True,
         )

@@ -71,6 +71,7 @@ class PuddleWorld(Environment):
             ),
             reward_min=STEP_REWARD - PUDDLE_COST * RADIUS * len(PUDDLES),
             reward_max=0.0,
+            reward_continuous=True,  # -400 x depth inside a puddle
             stochastic=self.stochastic,
             episodic=True,
         )

@@ -65,13 +65,15 @@ def describe(
     discrete: bool | Collection[str] = True,
     stochastic: bool = True,
     episodic: bool = True,
+    reward_continuous: bool = False,
 ) -> EnvSpec:
     """An :class:`EnvSpec` from plain values.
 
     ``actions``: how many, or their names. ``features``: ``{name: (min, max)}`` in
     state-vector order (a third item, or ``discrete``, says whether a feature takes only
     integer values: ``discrete=True`` for all, ``False`` for none, or the names of those
-    that do). ``reward``: (min, max) of the per-step reward. Raises
+    that do). ``reward``: (min, max) of the per-step reward; ``reward_continuous``: it is
+    real-valued (TEXPLORE then regresses it) rather than a few distinct values. Raises
     :class:`DescriptionError` naming the field when something is wrong.
     """
     where = f"describe({name!r})"
@@ -124,7 +126,8 @@ def describe(
     try:
         spec = EnvSpec(name=name, num_actions=num_actions, action_names=action_names,
                        features=tuple(specs), reward_min=lo_r, reward_max=hi_r,
-                       stochastic=stochastic, episodic=episodic)
+                       stochastic=stochastic, episodic=episodic,
+                       reward_continuous=bool(reward_continuous))
     except ValidationError as exc:
         raise DescriptionError(_explain(exc, where)) from None
     return check_spec(spec, where)

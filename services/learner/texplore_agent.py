@@ -47,7 +47,10 @@ class TexploreAgent:
     def __init__(self, spec: EnvSpec, cfg: LearnerConfig) -> None:
         from services.learner.texplore import TexploreModel
 
-        self.model = TexploreModel(spec, seed=cfg.seed, **parse_options(cfg.options))
+        opts = parse_options(cfg.options)
+        # Unless told, regress the reward when the env says it is real-valued.
+        opts.setdefault("continuous_reward", spec.reward_continuous)
+        self.model = TexploreModel(spec, seed=cfg.seed, **opts)
 
     def absorb(self, batch: list[Transition]) -> bool:
         if not batch:

@@ -181,3 +181,22 @@ def test_uct_core_nstates_and_history_options() -> None:
         "m5": "none", "continuous_reward": True}
     with pytest.raises(ValueError, match="m5"):
         learner_options({"m5": "sometimes"})
+
+
+def test_a_real_valued_reward_in_the_description_gets_an_m5_forest() -> None:
+    from services.env.registry import make_env
+    from services.env.sdk import describe
+    from services.learner.texplore_agent import TexploreAgent
+    from shared.config import LearnerConfig
+
+    car = make_env("carvel", None, 0).spec
+    assert car.reward_continuous
+    assert TexploreAgent(car, LearnerConfig(agent="texplore")).model.continuous_reward
+    told = LearnerConfig(agent="texplore", options={"continuous_reward": False})
+    assert not TexploreAgent(car, told).model.continuous_reward
+    taxi = make_env("taxi", None, 0).spec
+    assert not TexploreAgent(taxi, LearnerConfig(agent="texplore")).model.continuous_reward
+    mine = describe("mine", actions=2, features={"v": (0.0, 1.0)}, reward=(-1.0, 0.0),
+                    discrete=False, reward_continuous=True)
+    assert mine.reward_continuous and not describe(
+        "mine", actions=2, features={"v": (0.0, 1.0)}, reward=(-1.0, 0.0)).reward_continuous
