@@ -46,3 +46,24 @@ def test_texplore_real_time(processes: Processes, tmp_path: Path) -> None:
     # The planner planned between ticks; most actions came from its values.
     assert metrics["planner"]["updates"] > 10 * actor["actions"], metrics["planner"]
     assert actor["fallback_actions"] < 0.2 * actor["actions"], actor
+
+
+def test_a_bounded_planner_table_forgets_and_the_run_goes_on(processes: Processes,
+                                                             tmp_path: Path) -> None:
+    # Fuel World has 40,000 states; a table of 4 x (depth 200 + 1) fills within a few steps.
+    config = tmp_path / "small_table.toml"
+    config.write_text("[planner.options]\nmax_states = 804\n")
+    run_dir = tmp_path / "run"
+    log = tmp_path / "supervisor.log"
+    proc = processes.start(
+        rtmba_cmd("run", "--config", str(config), "--env", "fuelworld", "--agent", "texplore",
+                  "--episodes", "1", "--max-steps", "40", "--rollouts", "50", "--seed", "2",
+                  "--run-dir", str(run_dir), "--timeout", "150", "--quiet"),
+        log=log,
+    )
+    assert proc.wait(timeout=180) == 0, log.read_text()[-3000:]
+    assert len(read_episodes(run_dir)) == 1
+    planner = read_json(run_dir / "metrics.json")["planner"]
+    assert planner["evicted_states"] > 0, planner
+    assert 0 < planner["table_states"] <= 804, planner
+    assert planner["updates"] >= 50
