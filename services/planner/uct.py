@@ -40,7 +40,6 @@ from shared.snapshots.forest import (
     novelty_core,
     output_distribution,
     seed_sampler,
-    visit_count_core,
     visit_stats_core,
 )
 
@@ -219,12 +218,13 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
         for q in range(n):
             t += buf_v[q] * buf_p[q]
         t = min(max(t, 0.0), 1.0)
-    if fparams[10] >= 0.0:  # exact_k: blend in what was seen in this state
+    n_seen = 0  # real experiences of this pair in this (discretised) state
+    if fparams[10] >= 0.0 or fparams[5] > 0.0:  # exact_k or explicit exploration
         key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
         n_seen, r_sum, t_sum = visit_stats_core(key, a, ee[0], visit_start, ee[1], ee[2],
                                                 ee[3])
-        if n_seen > 0 and not np.isnan(r_sum):
-            w = n_seen / (n_seen + fparams[10])
+        if fparams[10] >= 0.0 and n_seen > 0 and not np.isnan(r_sum):
+            w = n_seen / (n_seen + fparams[10])  # blend in what was seen here
             r = w * r_sum / n_seen + (1.0 - w) * r
             if episodic:
                 t = w * t_sum / n_seen + (1.0 - w) * t
@@ -232,8 +232,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
     if fparams[4] != 0.0:
         bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows, highs)
     if fparams[5] > 0.0 and dis_total >= fparams[7] and p_stay >= fparams[9]:
-        key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
-        if visit_count_core(key, a, ee[0], visit_start, ee[1]) < fparams[5]:
+        if n_seen < fparams[5]:
             if fparams[8] != 0.0:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
                 bonus = fparams[6] / (1.0 - fparams[0]) - r
                 t = 1.0

@@ -583,17 +583,6 @@ def novelty_core(state, action, visit_states, visit_start, lows, highs):
 
 
 @nb.njit(cache=True)
-def visit_count_core(key, action, visit_keys, visit_start, visit_counts):
-    """How many times (a state with ``key``, ``action``) was experienced; ``visit_keys``
-    holds one key per row of ``visit_states`` (see the planner's ``state_key``)."""
-    n = 0
-    for q in range(visit_start[action], visit_start[action + 1]):
-        if visit_keys[q] == key:
-            n += visit_counts[q]
-    return n
-
-
-@nb.njit(cache=True)
 def visit_stats_core(key, action, visit_keys, visit_start, visit_counts, visit_rewards,
                      visit_terms):
     """(experiences, reward sum, termination sum) of (a state with ``key``, ``action``)."""
