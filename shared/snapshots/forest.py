@@ -585,7 +585,8 @@ def novelty_core(state, action, visit_states, visit_start, lows, highs):
 @nb.njit(cache=True)
 def visit_stats_core(key, action, visit_keys, visit_start, visit_counts, visit_rewards,
                      visit_terms):
-    """(experiences, reward sum, termination sum) of (a state with ``key``, ``action``)."""
+    """(experiences, reward sum, termination sum) of (a state with ``key``, ``action``);
+    ``visit_keys`` holds one key per row of ``visit_states`` (the planner's ``state_key``)."""
     n = 0
     r = 0.0
     t = 0.0
