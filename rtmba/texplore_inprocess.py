@@ -138,11 +138,13 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
     with (path / "episodes.csv").open("w", newline="") as fh:
         out = csv.writer(fh)
         out.writerow(["episode", "reward", "steps", "wall_s", "terminal", "total_steps"])
-        total = 0
+        total, last_end = 0, 0.0
         for i, (ret, n, term, end) in enumerate(zip(res.returns, res.lengths, res.terminals,
                                                     res.ends_s, strict=True)):
             total += n
-            out.writerow([i + 1, ret, n, round(end, 3), int(term), total])
+            # wall_s is the episode's own duration, as in a bus run's episodes.csv.
+            out.writerow([i + 1, ret, n, round(end - last_end, 3), int(term), total])
+            last_end = end
     opts = "".join(f"{k} = {json.dumps(v)}\n" for k, v in env_opts.items())
     (path / "config.toml").write_text(
         f'[run]\nagent = "texplore"\nseed = {res.seed}\n\n[env]\nname = "{env_name}"\n'

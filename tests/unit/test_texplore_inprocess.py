@@ -35,5 +35,6 @@ def test_out_writes_run_dirs_that_plot_and_summary_read(tmp_path: Path, capsys) 
         assert len(result["rewards"]) == 150
         assert got.rewards == result["returns"] and len(got.rewards) >= 3
         assert sum(got.steps) <= 150
+        assert all(w >= 0 for w in got.wall_s)  # each episode's own duration
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert len(last["cumulative"]) == 2
