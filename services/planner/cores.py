@@ -37,6 +37,9 @@ class PlannerCore(Protocol):
     def updates(self) -> int:
         """Planning updates done so far (solves, or rollouts)."""
 
+    def table_stats(self) -> dict[str, int]:
+        """Figures about the core's value table, for the service's metrics."""
+
 
 class ValueIterationCore:
     """R-Max's planner: solve the tabular model; unknown pairs are worth qmax."""
@@ -57,6 +60,9 @@ class ValueIterationCore:
     @property
     def updates(self) -> int:
         return self._updates
+
+    def table_stats(self) -> dict[str, int]:
+        return {"table_states": int(self.q.shape[0])}
 
     def load_model(self, model: dict[str, Any]) -> None:
         from shared.snapshots.tabular import TabularModel

@@ -108,9 +108,8 @@ class PlannerService:
             rows = self.core.step(root, root_changed, model_changed or progress, self.period_s)
             self.rt.metrics.observe("step_ms", (time.perf_counter() - started) * 1e3)
             self.rt.metrics.set("updates", self.core.updates)
-            if hasattr(self.core, "table_stats"):
-                for name, value in self.core.table_stats().items():
-                    self.rt.metrics.set(name, value)
+            for name, value in self.core.table_stats().items():
+                self.rt.metrics.set(name, value)
             if rows is None:
                 continue
             self.version += 1
