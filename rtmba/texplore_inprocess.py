@@ -51,6 +51,7 @@ class RunConfig:
     smooth_k: float = 0.0
     max_states: int | None = None  # the planner's table bound (None: its memory budget)
     exact_k: float | None = None  # experienced reward/termination over the forest's (None: off)
+    vanir_scale: str = "mean"  # VANIR's measures averaged over features ("mean") or summed
 
 
 @dataclass
@@ -86,7 +87,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
                                                  cfg.ee_visits, cfg.ee_reward, cfg.ee_uncertain,
-                                                 cfg.ee_terminal, cfg.ee_noop),
+                                                 cfg.ee_terminal, cfg.ee_noop,
+                                                 cfg.vanir_scale),
                          history=cfg.history, nstates=nstates, max_states=cfg.max_states,
                          exact_k=cfg.exact_k)
     recent: list[int] = []  # the last k actions, most recent first
@@ -199,6 +201,9 @@ def main(argv: list[str] | None = None) -> None:
                         "readable by rtmba plot and rtmba summary")
     p.add_argument("--exact-k", type=float, default=None,
                    help="plan with experienced rewards and terminations, weight n / (n + k)")
+    p.add_argument("--vanir-scale", default="mean", choices=("mean", "sum"),
+                   help="VANIR's disagreement and novelty averaged over the features (the "
+                        "reference's scale) or summed")
     args = p.parse_args(argv)
     env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
     nstates = None if args.nstates is None else (
@@ -211,7 +216,7 @@ def main(argv: list[str] | None = None) -> None:
                     gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
                     history=args.history, nstates=nstates, m5=args.m5,
                     continuous_reward=args.continuous_reward, max_states=args.max_states,
-                    exact_k=args.exact_k)
+                    exact_k=args.exact_k, vanir_scale=args.vanir_scale)
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, env_opts or None, seed), cfg, seed)

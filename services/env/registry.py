@@ -49,12 +49,13 @@ _PARSERS: dict[type, Callable[[str], Any]] = {
     bool: parse_bool,
     int: _parse_int,
     float: _parse_float,
+    str: str.strip,
 }
 
 
 @dataclass(frozen=True)
 class Option:
-    """One env option: its type (bool, int or float) and what it does (for messages and
+    """One env option: its type (bool, int, float or str) and what it does (for messages and
     ``--help``)."""
 
     kind: type
@@ -71,6 +72,8 @@ class Option:
             return value
         if self.kind is float and isinstance(value, int | float) and not isinstance(value, bool):
             return _parse_float(str(value))
+        if self.kind is str and isinstance(value, str):
+            return value.strip()
         raise ValueError(f"expected a {self.kind.__name__}, got {type(value).__name__}")
 
 
@@ -196,6 +199,8 @@ _COMMON: dict[str, Option] = {
                           "action (default true; the reference always gives them)"),
     "bins": Option(int, "the agent sees each continuous feature as its bin index 0..N-1 "
                         "(the reference's discretization for --nstates); default off"),
+    "bin_align": Option(str, "with bins: 'edges' (default; N bins from min to max) or 'zero' "
+                             "(the reference's: bins of width range/N, one centred on 0)"),
 }
 
 
@@ -241,6 +246,9 @@ def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Env
             ) from exc
     hints = parsed.pop("hints", True)
     bins = parsed.pop("bins", None)
+    align = parsed.pop("bin_align", None)
+    if align is not None and bins is None:
+        raise ValueError(f"env {name!r} option 'bin_align' needs the 'bins' option")
     env = factory(parsed, seed)
     env.hints_enabled = hints
     if bins is not None:
@@ -250,7 +258,7 @@ def make_env(name: str, options: dict[str, str] | None, seed: int | None) -> Env
         from services.env.discretized import Discretized
 
         try:
-            env = Discretized(env, bins)
+            env = Discretized(env, bins, align or "edges")
         except ValueError as exc:
             raise ValueError(f"env {name!r} option 'bins': {exc}") from None
     return env

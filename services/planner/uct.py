@@ -47,6 +47,7 @@ COUNT_CAP = 10
 TABLE_BUDGET_MB = 128.0  # the default bound on the state table's memory
 OUT_OF_BOUNDS_EPS = 1e-6
 _CHUNK = 32  # rollouts per jitted call when planning against a deadline
+VANIR_SCALES = ("mean", "sum")
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,18 @@ class Exploration:
     # domains the unusual outcomes hide among actions believed to do nothing, while an
     # action whose effect is modelled reveals its outcome elsewhere by generalization).
     ee_noop: float = 0.0
+    # How VANIR's two measures add up over a state's features. "mean" (the reference's,
+    # the scale its v = 1, n = 3 were chosen on): the trees' disagreement averaged over the
+    # outputs (features, reward, termination) and the novelty distance averaged over the
+    # features, so both lie in [0, 1] whatever the number of features. "sum": summed, so on
+    # Light World's 17 features the novelty alone can be worth 51 a step against the task's
+    # +10 and drowns it.
+    vanir_scale: str = "mean"
+
+    def __post_init__(self) -> None:
+        if self.vanir_scale not in VANIR_SCALES:
+            raise ValueError(f"vanir_scale must be one of {', '.join(VANIR_SCALES)}, "
+                             f"got {self.vanir_scale!r}")
 
 
 def resolve_nstates(nstates: Any, dim: int) -> list[int]:
@@ -405,8 +418,12 @@ class UCTPlanner:
         self._path_first = np.zeros(max_depth + 1, np.bool_)
         ex = self.exploration
         ee_reward = spec.reward_max if ex.ee_reward is None else ex.ee_reward
+        variance, novelty = ex.variance, ex.novelty
+        if ex.vanir_scale == "mean":  # the jitted core sums; averaging is a fixed weight
+            variance /= self.dim + 1 + int(spec.episodic)
+            novelty /= self.dim
         self._fparams = np.array([gamma, lam, max(spec.reward_range, 1.0) / (1.0 - gamma),
-                                  ex.variance, ex.novelty, float(ex.ee_visits), ee_reward,
+                                  variance, novelty, float(ex.ee_visits), ee_reward,
                                   ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop,
                                   -1.0 if exact_k is None else float(exact_k)])
         # Real visits by planner key: keys, counts, reward sums, termination sums.

@@ -21,7 +21,7 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
                             "ee_terminal": bool, "ee_noop": float, "publish_s": float,
-                            "max_states": int, "exact_k": float}
+                            "max_states": int, "exact_k": float, "vanir_scale": str}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 # nstates: bins per continuous feature for the value table, a number or one per feature
@@ -70,6 +70,11 @@ def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
         except (TypeError, ValueError):
             raise ValueError(f"planner.options.{key}: {value!r} is not a "
                              f"{OPTIONS[key].__name__}") from None
+    from services.planner.uct import VANIR_SCALES
+
+    if out.get("vanir_scale", "mean") not in VANIR_SCALES:
+        raise ValueError(f"planner.options.vanir_scale: {out['vanir_scale']!r} is not one of "
+                         f"{', '.join(VANIR_SCALES)}")
     if out.get("exploration", "greedy") not in EXPLORATIONS:
         raise ValueError(f"planner.options.exploration: {out['exploration']!r} is not one of "
                          f"{', '.join(EXPLORATIONS)}")
@@ -92,6 +97,7 @@ class UCTCore:
             ee_uncertain=opts.get("ee_uncertain", 0.0),
             ee_terminal=opts.get("ee_terminal", False),
             ee_noop=opts.get("ee_noop", 0.5 if kind == "ee" else 0.0),
+            vanir_scale=opts.get("vanir_scale", "mean"),
         )
         from services.planner.uct import resolve_nstates
 

@@ -101,3 +101,32 @@ def test_bins_keep_discrete_features_and_refuse_a_discrete_env() -> None:
         make_env("taxi", {"bins": "4"}, seed=1)
     with pytest.raises(ValueError, match="must be >= 1"):
         make_env("mountaincar", {"bins": "0"}, seed=1)
+
+
+def test_zero_aligned_bins_centre_one_bin_on_zero() -> None:
+    env = make_env("mountaincar", {"bins": "10", "bin_align": "zero"}, seed=2)
+    # Widths 0.18 and 0.014: position multiples -7..3, velocity -5..5, so 11 bins each.
+    assert [(f.min, f.max) for f in env.spec.features] == [(0, 10)] * 2
+    rest = env.bin_of([-0.5, 0.0])[1]
+    # A car nearly at rest stays in the velocity bin of 0 whichever way it drifts ...
+    assert env.bin_of([-0.5, 0.0069])[1] == rest == env.bin_of([-0.5, -0.0069])[1] == 5
+    # ... and leaves it half a width away, either side.
+    assert env.bin_of([-0.5, 0.0071])[1] == 6 and env.bin_of([-0.5, -0.0071])[1] == 4
+    assert env.bin_of([-1.2, -0.07]).tolist() == [0.0, 0.0]
+    assert env.bin_of([0.6, 0.07]).tolist() == [10.0, 10.0]
+    # Position -0.5 rounds to multiple -3 of 0.18 (-0.54), index -3 - (-7) = 4.
+    assert env.bin_of([-0.5, 0.0])[0] == 4
+    rng = np.random.default_rng(0)
+    env.reset()
+    for _ in range(200):
+        s2, _, term, _, _ = env.step(int(rng.integers(3)))
+        assert env.spec.state_problem(s2) is None
+        if term:
+            env.reset()
+
+
+def test_bin_align_is_checked() -> None:
+    with pytest.raises(ValueError, match="bin_align must be one of edges, zero"):
+        make_env("mountaincar", {"bins": "10", "bin_align": "middle"}, seed=1)
+    with pytest.raises(ValueError, match="needs the 'bins' option"):
+        make_env("mountaincar", {"bin_align": "zero"}, seed=1)

@@ -11,7 +11,7 @@ from services.env.taxi import Taxi
 
 def test_names() -> None:
     assert "taxi" in ENV_NAMES
-    assert set(env_options("taxi")) == {"deterministic", "fickle", "hints", "bins"}
+    assert set(env_options("taxi")) == {"deterministic", "fickle", "hints", "bins", "bin_align"}
 
 
 def test_default_taxi_is_stochastic_and_fickle() -> None:

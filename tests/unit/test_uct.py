@@ -268,3 +268,40 @@ def test_experienced_terminations_end_the_rollout() -> None:
 def test_exact_k_must_not_be_negative() -> None:
     with pytest.raises(ValueError, match="exact_k"):
         UCTPlanner(SPEC, exact_k=-1.0)
+
+
+PLANE = EnvSpec(name="plane", num_actions=2,
+                features=(FeatureSpec(name="x", min=0, max=3), FeatureSpec(name="y", min=0, max=3)),
+                reward_min=0.0, reward_max=1.0, stochastic=False, episodic=False)
+
+
+def test_novelty_is_averaged_over_features_by_default() -> None:
+    from services.planner.uct import Exploration
+
+    # Only (0, 0) was ever visited (both actions, reward 0, no move); one tree, so no
+    # disagreement: at gamma 0, Q(s, a) is the novelty bonus alone. From (3, 3) the
+    # normalised L1 distance is 1 + 1 = 2, on average over the two features 1.
+    model = TexploreModel(PLANE, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    origin = np.array([0.0, 0.0])
+    model.add_batch([Transition(origin, a, 0.0, origin, False) for a in (0, 1)] * 3)
+    q = {}
+    for scale in ("mean", "sum"):
+        planner = UCTPlanner(PLANE, gamma=0.0, max_depth=3, seed=1,
+                             exploration=Exploration(novelty=1.0, vanir_scale=scale))
+        planner.set_model(model.snapshot(), 1)
+        planner.plan([3, 3], max_rollouts=3000)
+        q[scale] = planner.q_values([3, 3])
+        planner.plan([0, 0], max_rollouts=3000)
+        assert planner.q_values([0, 0]) == pytest.approx([0.0, 0.0], abs=0.02)  # visited
+    assert q["mean"] == pytest.approx([1.0, 1.0], abs=0.05)
+    assert q["sum"] == pytest.approx([2.0, 2.0], abs=0.05)
+
+
+def test_an_unknown_vanir_scale_is_refused() -> None:
+    from services.planner.uct import Exploration
+    from services.planner.uct_core import parse_options
+
+    with pytest.raises(ValueError, match="vanir_scale must be one of mean, sum"):
+        Exploration(vanir_scale="max")
+    with pytest.raises(ValueError, match="planner.options.vanir_scale"):
+        parse_options({"vanir_scale": "max"})
