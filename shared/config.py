@@ -263,7 +263,8 @@ class PlannerConfig(Section):
         default_factory=dict, description="uct: exploration (greedy, epsilon, vanir), "
         "variance, novelty, lam, max_depth, slice_s, history, neighbours, "
         "max_states (the search table's bound; least recently reached states are dropped), "
-        "exact_k (plan with experienced rewards, weight n / (n + k))")
+        "exact_k (plan with experienced rewards, weight n / (n + k)), vanir_scale (mean: "
+        "VANIR's measures averaged over features, the reference's scale; or sum)")
 
     @field_validator("id")
     @classmethod
