@@ -49,6 +49,7 @@ class RunConfig:
     m5: str = "auto"  # M5 for continuous features ("auto"), "none" or "all"
     continuous_reward: bool | None = None  # M5 for the reward (None: the env's description)
     smooth_k: float = 0.0
+    leaf_shrink: float = 0.0  # C4.5 leaves shrunk towards their parents (0: raw counts)
     max_states: int | None = None  # the planner's table bound (None: its memory budget)
     exact_k: float | None = None  # experienced reward/termination over the forest's (None: off)
     vanir_scale: str = "mean"  # VANIR's measures averaged over features ("mean") or summed
@@ -82,7 +83,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                           history=cfg.history, m5=cfg.m5,
                           continuous_reward=spec.reward_continuous
                           if cfg.continuous_reward is None else cfg.continuous_reward,
-                          smooth_k=cfg.smooth_k)
+                          smooth_k=cfg.smooth_k, leaf_shrink=cfg.leaf_shrink)
     nstates = cfg.nstates if cfg.nstates is not None else DEFAULT_NSTATES.get(spec.name, 10)
     planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
@@ -204,6 +205,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--vanir-scale", default="mean", choices=("mean", "sum"),
                    help="VANIR's disagreement and novelty averaged over the features (the "
                         "reference's scale) or summed")
+    p.add_argument("--leaf-shrink", type=float, default=0.0,
+                   help="C4.5 leaves' distributions shrunk towards their parents' with this "
+                        "weight (0: the reference's raw leaf counts)")
     args = p.parse_args(argv)
     env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
     nstates = None if args.nstates is None else (
@@ -216,7 +220,8 @@ def main(argv: list[str] | None = None) -> None:
                     gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
                     history=args.history, nstates=nstates, m5=args.m5,
                     continuous_reward=args.continuous_reward, max_states=args.max_states,
-                    exact_k=args.exact_k, vanir_scale=args.vanir_scale)
+                    exact_k=args.exact_k, vanir_scale=args.vanir_scale,
+                    leaf_shrink=args.leaf_shrink)
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, env_opts or None, seed), cfg, seed)

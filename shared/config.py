@@ -241,7 +241,9 @@ class LearnerConfig(Section):
     seed: int = Field(default=0, description="bagging and tree randomness")
     options: dict[str, Any] = Field(
         default_factory=dict, description="agent options (texplore: n_trees, skip_prob, "
-        "bag_prob, relative, history; qlearning/sarsa/dyna: their constructor's)")
+        "bag_prob, relative, history, m5, continuous_reward, smooth_k, leaf_shrink (C4.5 "
+        "leaves shrunk towards their parents with this weight; 0: raw counts); "
+        "qlearning/sarsa/dyna: their constructor's)")
 
     @field_validator("id")
     @classmethod

@@ -11,9 +11,10 @@ from shared.transition import Transition
 # learner.options keys and their types; anything else is refused by name.
 OPTIONS: dict[str, type] = {"n_trees": int, "skip_prob": float, "bag_prob": float,
                             "relative": bool, "history": int, "m5": str,
-                            "continuous_reward": bool, "smooth_k": float}
+                            "continuous_reward": bool, "smooth_k": float, "leaf_shrink": float}
 # m5: "auto" (M5 regression trees for features marked discrete=False), "none", "all";
-# continuous_reward: an M5 forest for the reward too; smooth_k: M5 smoothing (0: none).
+# continuous_reward: an M5 forest for the reward too; smooth_k: M5 smoothing (0: none);
+# leaf_shrink: C4.5 leaves' distributions shrunk towards their parents' with weight k.
 
 
 def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
@@ -35,6 +36,8 @@ def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"learner.options.m5: {out['m5']!r} is not one of auto, none, all")
     if out.get("history", 0) < 0:
         raise ValueError("learner.options.history: must be >= 0")
+    if out.get("leaf_shrink", 0.0) < 0:
+        raise ValueError("learner.options.leaf_shrink: must be >= 0")
     for key in ("skip_prob", "bag_prob"):
         if key in out and not 0.0 <= out[key] <= 1.0:
             raise ValueError(f"learner.options.{key}: must be in [0, 1]")

@@ -142,3 +142,23 @@ def test_incremental_equals_batch_without_randomness() -> None:
         ci, pi = inc.predict(r)
         cb, pb = batch.predict(r)
         assert ci.tolist() == cb.tolist() and np.allclose(pi, pb)
+
+
+def test_shrunk_leaves_keep_some_of_their_parents_outcomes() -> None:
+    from services.learner.texplore.c45 import shrunk_leaf_distributions
+
+    # x = 0: four class-0 rows (a pure leaf); x = 1: one class 0, three class 1.
+    x = np.array([[0.0]] * 4 + [[1.0]] * 4)
+    y = np.array([0, 0, 0, 0, 0, 1, 1, 1])
+    tree = _fit(x, y)
+    assert tree.predict(np.array([0.0]))[1].tolist() == [1.0]  # the raw leaf: never class 1
+    # Root [5/8, 3/8]; k = 2: x = 0 -> ([4, 0] + 2 [5/8, 3/8]) / 6, x = 1 -> ([1, 3] + ...) / 6.
+    want = {0.0: [5.25 / 6, 0.75 / 6], 1.0: [2.25 / 6, 3.75 / 6]}
+    for side, probs in want.items():
+        classes, p = tree.predict_shrunk(np.array([side]), y, 2, 2.0)
+        assert classes.tolist() == [0, 1] and np.allclose(p, probs)
+        leaf = tree.leaf(np.array([side]))
+        assert np.allclose(shrunk_leaf_distributions(tree, y, 2, 2.0)[id(leaf)], probs)
+    # k = 0 is the raw leaf; a large k tends to the root's distribution.
+    assert np.allclose(tree.predict_shrunk(np.array([0.0]), y, 2, 0.0)[1], [1.0])
+    assert np.allclose(tree.predict_shrunk(np.array([0.0]), y, 2, 1e9)[1], [5 / 8, 3 / 8])

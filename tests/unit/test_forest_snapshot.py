@@ -175,3 +175,44 @@ def test_visit_sums_hold_each_pairs_rewards_and_terminations(model: TexploreMode
     assert np.all(np.isnan(ForestSnapshot.from_dict(old).visit_rewards))
     with pytest.raises(ValueError, match="visit_terms"):
         ForestSnapshot.from_dict(_broken(d, "visit_terms", d["visit_counts"] + 1.0))
+
+
+def test_shrunk_snapshot_equals_the_shrunk_model() -> None:
+    env = Taxi(seed=4)
+    s, _ = env.reset()
+    rng = np.random.default_rng(4)
+    m = TexploreModel(env.spec, seed=3, leaf_shrink=2.0)
+    plain = TexploreModel(env.spec, seed=3)
+    for k in range(300):
+        a = int(rng.integers(6))
+        s2, r, term, _, _ = env.step(a)
+        for model in (m, plain):
+            model.add(Transition(s, a, r, s2, term))
+        s = s2 if not term else env.reset()[0]
+        if k % 50 == 49:  # snapshots along the way: cached trees must follow the changes
+            snap = m.snapshot()
+            for q, act in _queries(40):
+                want, got = m.predict(q, act), snap.predict(q, act)
+                for f in range(4):
+                    assert np.allclose(want.values[f], got.values[f])
+                    assert np.allclose(want.probs[f], got.probs[f])
+                assert math.isclose(want.reward, got.reward, abs_tol=1e-12)
+                assert math.isclose(want.term_prob, got.term_prob, abs_tol=1e-12)
+    # Shrinking spreads probability: the shrunk model gives some outcomes the raw one never
+    # predicts at that (state, action), and never removes one.
+    wider = 0
+    for q, act in _queries(100):
+        a_, b_ = m.predict(q, act), plain.predict(q, act)
+        for f in range(4):
+            assert set(b_.values[f].tolist()) <= set(a_.values[f].tolist())
+            wider += a_.values[f].size > b_.values[f].size
+    assert wider > 0
+
+
+def test_leaf_shrink_must_not_be_negative() -> None:
+    from services.learner.texplore_agent import parse_options
+
+    with pytest.raises(ValueError, match="leaf_shrink"):
+        TexploreModel(Taxi(seed=1).spec, leaf_shrink=-1.0)
+    with pytest.raises(ValueError, match="learner.options.leaf_shrink"):
+        parse_options({"leaf_shrink": -0.5})

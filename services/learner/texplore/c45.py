@@ -405,6 +405,21 @@ class C45Tree:
             return None
         return leaf.classes, leaf.counts / leaf.counts.sum()
 
+    def predict_shrunk(self, row: np.ndarray, y: np.ndarray, n_classes: int, k: float
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Like :meth:`predict`, with each node's distribution shrunk towards its parent's
+        (see :func:`shrunk_leaf_distributions`)."""
+        node = self.root
+        if node is None:
+            return None
+        p = _class_counts(y, node.idx, n_classes)
+        p /= p.sum()
+        while not node.is_leaf:
+            node = node.true if node.passes(row) else node.false  # type: ignore[assignment]
+            p = _shrink(_class_counts(y, node.idx, n_classes), p, k)
+        nz = np.nonzero(p > 0)[0]
+        return nz, p[nz] / p[nz].sum()
+
     def nodes_preorder(self) -> list[Node]:
         out: list[Node] = []
         stack = [self.root] if self.root is not None else []
@@ -415,3 +430,38 @@ class C45Tree:
                 stack.append(node.false)  # type: ignore[arg-type]
                 stack.append(node.true)  # type: ignore[arg-type]
         return out
+
+
+def _class_counts(y: np.ndarray, idx: np.ndarray, n_classes: int) -> np.ndarray:
+    return np.bincount(y[idx], minlength=n_classes).astype(np.float64)
+
+
+def _shrink(counts: np.ndarray, parent: np.ndarray, k: float) -> np.ndarray:
+    return (counts + k * parent) / (counts.sum() + k)
+
+
+def shrunk_leaf_distributions(tree: C45Tree, y: np.ndarray, n_classes: int, k: float
+                              ) -> dict[int, np.ndarray]:
+    """Each leaf's class distribution (dense, by ``id(leaf)``) shrunk towards its ancestors':
+    p(node) = (counts(node) + k p(parent)) / (n(node) + k), from the root's empirical one.
+
+    Why: a small pure leaf says an outcome has probability 0 where its parent saw it. On a
+    binned continuous task (Mountain Car in bins) a bin's rare outcome, "the velocity bin
+    changes", is seen a few times in 15, so a tree cut fine enough calls many (bin, action)
+    pairs certain self-loops and the planner believes the car trapped. Shrinking keeps
+    k / (n + k) of the parent's outcomes in a leaf of n experiences (hierarchical shrinkage
+    of tree estimates); large leaves keep their own distribution."""
+    out: dict[int, np.ndarray] = {}
+    if tree.root is None:
+        return out
+    root = _class_counts(y, tree.root.idx, n_classes)
+    stack = [(tree.root, root / root.sum())]
+    while stack:
+        node, p = stack.pop()
+        if node.is_leaf:
+            out[id(node)] = p
+            continue
+        for child in (node.true, node.false):
+            assert child is not None
+            stack.append((child, _shrink(_class_counts(y, child.idx, n_classes), p, k)))
+    return out

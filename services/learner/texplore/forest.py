@@ -19,11 +19,17 @@ class Forest:
         bag_prob: float = 0.55,
         merge_tol: float = 1e-4,
         rng: np.random.Generator | None = None,
+        leaf_shrink: float = 0.0,
     ) -> None:
         if n_trees < 1:
             raise ValueError(f"n_trees must be >= 1, got {n_trees}")
         if not 0.0 < bag_prob <= 1.0:
             raise ValueError(f"bag_prob must be in (0, 1], got {bag_prob}")
+        if not leaf_shrink >= 0.0:
+            raise ValueError(f"leaf_shrink must be >= 0, got {leaf_shrink}")
+        # Leaves' distributions shrunk towards their parents' with weight k (0: the
+        # reference's raw leaf counts); see c45.shrunk_leaf_distributions.
+        self.leaf_shrink = float(leaf_shrink)
         self.rng = rng if rng is not None else np.random.default_rng()
         self.bag_prob = bag_prob
         self.merge_tol = merge_tol
@@ -32,6 +38,11 @@ class Forest:
         self._y = np.zeros(64, dtype=np.int64)  # class id per experience row
         # membership[t] lists the rows tree t received (kept for checkpoints).
         self.membership: list[list[int]] = [[] for _ in range(n_trees)]
+
+    @property
+    def y(self) -> np.ndarray:
+        """The class id of every experience row (rows a tree never received included)."""
+        return self._y
 
     @property
     def n_trees(self) -> int:
@@ -76,7 +87,8 @@ class Forest:
         values = np.asarray(self.class_values, dtype=np.float64)
         out = []
         for tree in self.trees:
-            pred = tree.predict(row)
+            pred = tree.predict(row) if self.leaf_shrink <= 0 else tree.predict_shrunk(
+                row, self._y, len(self.class_values), self.leaf_shrink)
             if pred is not None:
                 out.append((values[pred[0]], pred[1]))
         return out

@@ -13,7 +13,9 @@ most tasks' rewards take a few values). Termination is always C4.5 (a 0/1 output
 An M5 output predicts each tree's value as an equally likely outcome (the reference's
 reading; sampling picks one tree uniformly) and its disagreement is the trees' std divided
 by the output's range. ``smooth_k`` (default 0, no smoothing, as the reference; measured
-better, docs/m5.md) goes to every M5 tree.
+better, docs/m5.md) goes to every M5 tree. ``leaf_shrink`` k (default 0, the reference's raw
+leaf counts) shrinks every C4.5 leaf's distribution towards its ancestors'
+(:func:`~services.learner.texplore.c45.shrunk_leaf_distributions`).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from services.learner.texplore.c45 import C45Tree
+from services.learner.texplore.c45 import C45Tree, shrunk_leaf_distributions
 from services.learner.texplore.forest import Forest
 from services.learner.texplore.m5_forest import M5Forest
 from shared.description import EnvSpec
@@ -99,6 +101,7 @@ class TexploreModel:
         m5: str = "auto",
         continuous_reward: bool = False,
         smooth_k: float = 0.0,
+        leaf_shrink: float = 0.0,
     ) -> None:
         if history < 0:
             raise ValueError(f"history must be >= 0, got {history}")
@@ -109,6 +112,9 @@ class TexploreModel:
         self.m5 = m5
         self.continuous_reward = bool(continuous_reward)
         self.smooth_k = float(smooth_k)
+        if not leaf_shrink >= 0:
+            raise ValueError(f"leaf_shrink must be >= 0, got {leaf_shrink}")
+        self.leaf_shrink = float(leaf_shrink)
         self.spec = spec
         self.n_trees = n_trees
         self.skip_prob = skip_prob
@@ -140,7 +146,8 @@ class TexploreModel:
         self.forests: list[Any] = [
             M5Output(self.n_trees, self.skip_prob, self.bag_prob, rng_, sq, self.smooth_k)
             if kind == KIND_M5 else
-            Forest(self.n_trees, self.skip_prob, self.bag_prob, tol, np.random.default_rng(sq))
+            Forest(self.n_trees, self.skip_prob, self.bag_prob, tol, np.random.default_rng(sq),
+                   self.leaf_shrink)
             for tol, sq, kind, rng_ in zip(tols, seeds, self.kinds, self._ranges, strict=True)
         ]
         self._n = 0
@@ -149,7 +156,7 @@ class TexploreModel:
         self._recent: list[int] = []  # the last actions taken, most recent first
         # per action: state bytes -> [state, times the action was taken there]
         self._visits: list[dict[bytes, list[Any]]] = [{} for _ in range(self.num_actions)]
-        self._flat_cache: dict[int, tuple[int, tuple[np.ndarray, ...], dict[int, int]]] = {}
+        self._flat_cache: dict[int, tuple[Any, tuple[np.ndarray, ...], dict[int, int]]] = {}
         self.version = 0
 
     # -- learning -------------------------------------------------------------------------
@@ -233,11 +240,20 @@ class TexploreModel:
 
     # -- snapshot -------------------------------------------------------------------------
 
-    def _flat_tree(self, key: int, tree: C45Tree, class_values: np.ndarray) -> tuple:
+    def _flat_tree(self, key: int, tree: C45Tree, forest: Forest) -> tuple:
         """A tree's flat arrays; an unchanged shape only refreshes its dirty leaves' probs
-        (the cached arrays are private: :meth:`snapshot` concatenates copies)."""
+        (the cached arrays are private: :meth:`snapshot` concatenates copies). With leaf
+        shrinkage every count on a changed tree's paths moves its leaves, so a changed tree
+        is flattened anew."""
+        class_values = np.asarray(forest.class_values, dtype=np.float64)
         cached = self._flat_cache.get(key)
-        if cached is not None and cached[0] == tree.shape_version:
+        shrunk: dict[int, np.ndarray] | None = None
+        if forest.leaf_shrink > 0:
+            if cached is not None and cached[0] == ("shrunk", tree.version, class_values.size):
+                return cached[1]
+            shrunk = shrunk_leaf_distributions(tree, forest.y, class_values.size,
+                                               forest.leaf_shrink)
+        elif cached is not None and cached[0] == tree.shape_version:
             flat, where = cached[1], cached[2]
             probs = flat[8]
             for n in tree.dirty_leaves:
@@ -260,16 +276,24 @@ class TexploreModel:
             if n.is_leaf:
                 where[id(n)] = starts[-1]
                 leaf[k] = len(starts) - 1
-                vals.append(class_values[n.classes])
-                probs.append(n.counts / n.counts.sum())
-                starts.append(starts[-1] + n.classes.size)
+                if shrunk is None:
+                    classes, p = n.classes, n.counts / n.counts.sum()
+                else:
+                    dense = shrunk[id(n)]
+                    classes = np.nonzero(dense > 0)[0]
+                    p = dense[classes] / dense[classes].sum()
+                vals.append(class_values[classes])
+                probs.append(p)
+                starts.append(starts[-1] + classes.size)
             else:
                 feat[k], kind[k], thr[k] = n.split.feature, n.split.kind, n.split.threshold
                 tru[k], fal[k] = pos[id(n.true)], pos[id(n.false)]
         flat = (feat, kind, thr, tru, fal, leaf, np.array(starts, np.int64),
                 np.concatenate(vals) if vals else np.empty(0),
                 np.concatenate(probs) if probs else np.empty(0))
-        self._flat_cache[key] = (tree.shape_version, flat, where)
+        version = tree.shape_version if shrunk is None else ("shrunk", tree.version,
+                                                              class_values.size)
+        self._flat_cache[key] = (version, flat, where)
         tree.dirty_leaves = []
         return flat
 
@@ -282,12 +306,11 @@ class TexploreModel:
         for o, forest in enumerate(self.forests):
             if isinstance(forest, M5Output):
                 continue
-            cv = np.asarray(forest.class_values, dtype=np.float64)
             for t, tree in enumerate(forest.trees):
                 if tree.root is None:
                     continue
                 feat, kind, thr, tru, fal, leaf, starts, vals, probs = self._flat_tree(
-                    o * self.n_trees + t, tree, cv)
+                    o * self.n_trees + t, tree, forest)
                 roots[o, t] = n_nodes
                 internal = leaf < 0
                 parts.append((
