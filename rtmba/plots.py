@@ -3,7 +3,10 @@
 One PNG per env, two panels: the return per episode (moving average, mean across seeds
 with a 95% t-band per agent) and the cumulative reward against steps (the time-constrained
 view; the env's lifetime L is marked). Reference curves and window means
-(``benchmarks/reference/``) are drawn dashed in the agent's colour where they exist.
+(``benchmarks/reference/``) are drawn dashed in the agent's colour where they exist, for
+the same settings: a run directory's env options name its variant (``bins=10`` is the
+reference's ``--nstates 10``, ``lag=true`` on the car its brake lag, ``delay=2`` with a
+history its delay run), and a run with settings the reference never ran gets no curve.
 
     rtmba plot runs/exp1 [runs/exp2 | a run dir ...] [--out DIR]
 """
@@ -31,15 +34,21 @@ REFERENCE_DIR = Path(__file__).resolve().parents[1] / "benchmarks" / "reference"
 # -- reference data ----------------------------------------------------------------------
 
 
+# windows.csv names its variants by the reference's options; the curve files by suffix.
+_WINDOW_VARIANTS = {"nstates=10": "nstates10", "delay=2 history=0": "delay2",
+                    "delay=2 history=2": "delay2-hist2", "random_targets": "random",
+                    "random_targets lag": "random-lag"}
+
+
 @dataclass
 class Reference:
-    """Reference figures by (env, agent), default settings only (no variant)."""
+    """Reference figures by (env, agent, variant); variant "" is the default settings."""
 
-    windows: dict[tuple[str, str], dict[str, float]] = field(default_factory=dict)
-    curves: dict[tuple[str, str], list[Run]] = field(default_factory=dict)
+    windows: dict[tuple[str, str, str], dict[str, float]] = field(default_factory=dict)
+    curves: dict[tuple[str, str, str], list[Run]] = field(default_factory=dict)
 
     def optimal(self, env: str) -> float | None:
-        return self.windows.get((env, "optimal"), {}).get("all")
+        return self.windows.get((env, "optimal", ""), {}).get("all")
 
 
 def load_reference(ref_dir: Path = REFERENCE_DIR) -> Reference:
@@ -48,15 +57,14 @@ def load_reference(ref_dir: Path = REFERENCE_DIR) -> Reference:
     if wpath.exists():
         with wpath.open() as fh:
             for row in csv.DictReader(fh):
-                if row["variant"]:
-                    continue
-                ref.windows.setdefault((row["domain"], row["agent"]), {})[row["window"]] = \
-                    float(row["mean_reward"])
+                variant = _WINDOW_VARIANTS.get(row["variant"], row["variant"])
+                key = (row["domain"], row["agent"], variant)
+                ref.windows.setdefault(key, {})[row["window"]] = float(row["mean_reward"])
     for path in sorted((ref_dir / "curves").glob("*.csv")):
-        m = re.fullmatch(r"([a-z]+)_([a-z]+)_(\d+)", path.stem)  # no variant suffix
+        m = re.fullmatch(r"([a-z]+)_([a-z]+)(?:-([a-z0-9-]+))?_(\d+)", path.stem)
         if m is None:
             continue
-        agent, env, seed = m.group(1), m.group(2), int(m.group(3))
+        agent, env, variant, seed = m.group(1), m.group(2), m.group(3) or "", int(m.group(4))
         with path.open() as fh:
             rows = list(csv.DictReader(fh))
         if not rows or "episode" not in rows[0]:
@@ -64,16 +72,42 @@ def load_reference(ref_dir: Path = REFERENCE_DIR) -> Reference:
         # Steps are usable for the cumulative panel only if every episode has them.
         steps = [int(r["steps"]) if r["steps"] and r["steps_estimated"] == "0" else 0
                  for r in rows]
-        ref.curves.setdefault((env, agent), []).append(
+        ref.curves.setdefault((env, agent, variant), []).append(
             Run(agent, env, seed, [float(r["reward"]) for r in rows], steps,
-                [float(r["wall_s"] or 0) for r in rows]))
+                [float(r["wall_s"] or 0) for r in rows], variant))
     return ref
 
 
 def reference_table(ref: Reference) -> dict[tuple[str, str], dict[str, float]]:
-    """Window means in episode windows only (for summary.md)."""
-    return {k: {w: v for w, v in d.items() if w != "all"} for k, d in ref.windows.items()
-            if any(w != "all" for w in d)}
+    """Window means of the default settings in episode windows only (for summary.md)."""
+    return {(env, agent): {w: v for w, v in d.items() if w != "all"}
+            for (env, agent, variant), d in ref.windows.items()
+            if not variant and any(w != "all" for w in d)}
+
+
+def _off(value: object) -> bool:
+    return str(value).strip().lower() in {"false", "0", "no", "off", ""}
+
+
+def run_variant(env: str, conf: dict) -> str:
+    """A run's settings as a reference-curve suffix ("" = the reference's defaults): bins N
+    is ``nstates<N>``, the car is always ``random`` targets (``-lag`` with its brake lag),
+    a delay d is ``delay<d>`` (``-hist<k>`` with a k-action history). Any other env option
+    is kept in the name, which then matches no reference run."""
+    opts = {str(k).lower(): v for k, v in conf.get("env", {}).get("options", {}).items()}
+    hints = not _off(opts.pop("hints", "true"))  # the reference always gave its hints
+    history = int(conf.get("planner", {}).get("options", {}).get("history", 0) or 0)
+    parts = ["random"] if env == "carvel" else []
+    if not _off(opts.pop("lag", "false")):
+        parts.append("lag")
+    if "bins" in opts:
+        parts.append(f"nstates{opts.pop('bins')}")
+        opts.pop("bin_align", None)  # the reference's bins are one of the alignments
+    delay = int(opts.pop("delay", 0) or 0)
+    if delay:
+        parts.append(f"delay{delay}" + (f"-hist{history}" if history else ""))
+    parts += [f"{k}{v}" for k, v in sorted(opts.items()) if not _off(v)]
+    return "-".join(parts + ([] if hints else ["nohints"]))
 
 
 # -- run directories ---------------------------------------------------------------------
@@ -90,6 +124,7 @@ def read_run_dir(path: Path) -> Run | None:
         agent = str(conf["run"]["agent"])
         env = str(conf["env"]["name"])
         seed = int(conf["run"].get("seed", conf["env"].get("seed", 0)))
+        variant = run_variant(env, conf)
     except (tomllib.TOMLDecodeError, KeyError, ValueError, TypeError):
         return None
     rewards, steps, wall = [], [], []
@@ -97,7 +132,7 @@ def read_run_dir(path: Path) -> Run | None:
         rewards.append(row[0])
         steps.append(row[1])
         wall.append(row[2])
-    return Run(agent, env, seed, rewards, steps, wall)
+    return Run(agent, env, seed, rewards, steps, wall, variant)
 
 
 def read_episode_rows(path: Path) -> list[tuple[float, int, float]]:
@@ -210,16 +245,21 @@ def plot_env(env: str, runs: Sequence[Run], out_path: Path, reference: Reference
             ax2.fill_between(grid, cm - ch, cm + ch, color=color, alpha=0.2, lw=0)
         if reference is None:
             continue
-        refs = reference.curves.get((env, agent), [])
+        variants = {r.variant for r in rs}
+        # Seeds of one agent with different settings have no one reference to stand by.
+        variant = variants.pop() if len(variants) == 1 else None
+        refs = reference.curves.get((env, agent, variant), []) if variant is not None else []
         for j, ref in enumerate(refs):
             y = smooth(np.asarray(ref.rewards[:mean.size]), w)
             seeds = ", ".join(str(r.seed) for r in refs)
+            what = f"{variant}, seed {seeds}" if variant else f"seed {seeds}"
             ax1.plot(np.arange(1, y.size + 1), y, color=color, ls="--", lw=1, alpha=0.8,
-                     label=f"{agent} reference C++ (seed {seeds})" if j == 0 else None)
+                     label=f"{agent} reference C++ ({what})" if j == 0 else None)
             if all(ref.steps):
                 rgrid = np.linspace(0, min(sum(ref.steps), max(shortest, 1)), 200)
                 ax2.plot(rgrid, _cumulative_on_grid(ref, rgrid), color=color, ls="--", lw=1)
-        for label, value in reference.windows.get((env, agent), {}).items():
+        for label, value in reference.windows.get((env, agent, variant or ""),
+                                                  {}).items() if variant is not None else ():
             if label == "all":
                 continue
             first, last = parse_windows(label)[0]
@@ -282,7 +322,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     runs = discover(paths)
     if args.episodes:
         runs = [Run(r.agent, r.env, r.seed, r.rewards[:args.episodes], r.steps[:args.episodes],
-                    r.wall_s[:args.episodes]) for r in runs]
+                    r.wall_s[:args.episodes], r.variant) for r in runs]
     if not runs:
         print("rtmba plot: no finished episodes under " + ", ".join(map(str, paths)),
               file=sys.stderr)

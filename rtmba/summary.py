@@ -153,6 +153,9 @@ class Run:
     rewards: list[float]
     steps: list[int]
     wall_s: list[float]
+    # The run's settings in the reference curves' naming ("" = the reference's defaults;
+    # see rtmba.plots.run_variant), so figures put it beside the matching reference run.
+    variant: str = ""
 
     @property
     def total_steps(self) -> int:

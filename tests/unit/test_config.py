@@ -64,3 +64,15 @@ def test_history_must_agree_between_model_and_planner(tmp_path: Path) -> None:
     path.write_text("[learner]\nagent = 'texplore'\noptions = { history = 2 }\n"
                     "[planner]\nalgorithm = 'uct'\noptions = { history = 2 }\n")
     assert load(path).planner.options["history"] == 2
+
+
+def test_the_mountain_car_example_builds_its_agent() -> None:
+    from services.env.registry import make_env
+    from services.learner.texplore_agent import TexploreAgent
+
+    cfg = load(Path(__file__).parents[2] / "examples" / "mountaincar-bins.toml")
+    assert cfg.run.agent == "texplore"
+    env = make_env(cfg.env.name, cfg.env.options, seed=1)
+    assert [(f.min, f.max) for f in env.spec.features] == [(0, 10)] * 2  # zero-aligned
+    agent = TexploreAgent(env.spec, cfg.learner)
+    assert agent.model.leaf_shrink == 2.0

@@ -1,0 +1,97 @@
+"""Figures put a run beside the reference run of the same settings, or beside none."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rtmba.plots import load_reference, plot_env, read_run_dir, run_variant
+from rtmba.summary import Run
+
+
+@pytest.mark.parametrize("env, conf, want", [
+    ("mountaincar", {}, ""),
+    ("mountaincar", {"env": {"options": {"bins": "10", "bin_align": "zero"}}}, "nstates10"),
+    ("mountaincar", {"env": {"options": {"delay": "2"}}}, "delay2"),
+    ("tworooms", {"env": {"options": {"delay": 2}}, "planner": {"options": {"history": 2}}},
+     "delay2-hist2"),
+    ("carvel", {}, "random"),
+    ("carvel", {"env": {"options": {"lag": "true"}}}, "random-lag"),
+    ("carvel", {"env": {"options": {"lag": "false"}}}, "random"),
+    ("taxi", {"env": {"options": {"hints": "true"}}}, ""),
+    ("taxi", {"env": {"options": {"hints": "false"}}}, "nohints"),
+    ("taxi", {"env": {"options": {"deterministic": "true"}}}, "deterministictrue"),
+])
+def test_run_variant(env: str, conf: dict, want: str) -> None:
+    assert run_variant(env, conf) == want
+
+
+def test_every_variant_curve_and_window_is_found() -> None:
+    ref = load_reference()
+    curves = set(ref.curves)
+    for key in [("mountaincar", "texplore", "nstates10"), ("mountaincar", "texplore", ""),
+                ("carvel", "texplore", "random-lag"), ("tworooms", "texplore", "delay2-hist2"),
+                ("taxi", "texplore", "")]:
+        assert key in curves, key
+    assert ref.windows[("mountaincar", "texplore", "nstates10")]["1-10"] == -71
+    assert ref.windows[("carvel", "texplore", "random-lag")]["1-14"] == -4215
+    assert ref.optimal("taxi") is not None
+
+
+def _run_dir(path: Path, options: str) -> Path:
+    path.mkdir(parents=True)
+    (path / "config.toml").write_text(
+        '[run]\nagent = "texplore"\nseed = 1\n\n[env]\nname = "mountaincar"\n' + options)
+    (path / "episodes.csv").write_text(
+        "episode,reward,steps,wall_s,terminal,total_steps\n"
+        + "".join(f"{i},-{50 + i},{50 + i},1.0,1,{i * 60}\n" for i in range(1, 13)))
+    return path
+
+
+def test_a_binned_run_is_drawn_beside_the_binned_reference(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    binned = read_run_dir(_run_dir(tmp_path / "b", '\n[env.options]\nbins = "10"\n'))
+    plain = read_run_dir(_run_dir(tmp_path / "p", ""))
+    assert binned is not None and plain is not None
+    assert (binned.variant, plain.variant) == ("nstates10", "")
+    ref = load_reference()
+    labels = {}
+    for name, run in (("binned", binned), ("plain", plain), ("mixed", None)):
+        runs = [run] if run is not None else [binned, plain]
+        fig_path = plot_env("mountaincar", runs, tmp_path / f"{name}.png", ref)
+        assert fig_path.stat().st_size > 0
+        labels[name] = list(_last_labels)
+    assert any("nstates10" in label for label in labels["binned"])
+    assert any("reference" in label and "nstates10" not in label for label in labels["plain"])
+    # Seeds with different settings: no one reference stands beside them.
+    assert not any("reference C++" in label for label in labels["mixed"])
+
+
+_last_labels: list[str] = []
+
+
+@pytest.fixture(autouse=True)
+def _capture_legend(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Record the legend labels of the figure ``plot_env`` saves."""
+    import matplotlib.figure
+
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        _last_labels.clear()
+        for ax in self.axes:
+            _last_labels.extend(t.get_text() for t in ax.get_legend().get_texts())
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+
+
+def test_runs_keep_their_variant_through_plot_main(tmp_path: Path) -> None:
+    from rtmba.plots import discover
+
+    _run_dir(tmp_path / "runs" / "s1", '\n[env.options]\nbins = "10"\n')
+    (run,) = discover([tmp_path / "runs"])
+    assert run.variant == "nstates10" and isinstance(run, Run)
