@@ -10,8 +10,8 @@ Discrete features pass through unchanged.
     --env-opt bins=10                  (every continuous feature in 10 bins)
     --env-opt bins=10 bin_align=zero   (bins of the same width, one centred on 0)
 
-``bin_align=zero`` is the reference's scheme: a feature's bins are the multiples of its
-width (range / N) rounded to, so a range around 0 gets N + 1 bins and 0 is a bin's centre.
+``bin_align=zero`` is the reference's scheme: each value is rounded to the nearest multiple
+of the width (range / N), so a range around 0 gets N + 1 bins and 0 is a bin's centre.
 On Mountain Car that matters: a car at rest in the valley stays in one velocity bin, where
 edge-aligned bins split it at 0, so tiny velocity sign flips move it between two bins whose
 plans disagree, and the agent alternates pushes that cancel.
