@@ -10,7 +10,7 @@ import pytest
 
 from services.env.taxi import Taxi
 from services.learner.texplore import TexploreModel
-from shared.snapshots.forest import ForestSnapshot, seed_sampler
+from shared.snapshots.forest import ForestSnapshot, Prediction, seed_sampler
 from shared.transition import Transition
 
 
@@ -43,17 +43,20 @@ def test_round_trip(model: TexploreModel) -> None:
         assert back.predict(s, a).reward == snap.predict(s, a).reward
 
 
+def _assert_same_prediction(want: Prediction, got: Prediction) -> None:
+    for f in range(4):
+        assert np.allclose(want.values[f], got.values[f])
+        assert np.allclose(want.probs[f], got.probs[f])
+    assert math.isclose(want.reward, got.reward, abs_tol=1e-12)
+    assert math.isclose(want.term_prob, got.term_prob, abs_tol=1e-12)
+    assert math.isclose(want.disagreement, got.disagreement, abs_tol=1e-12)
+    assert math.isclose(want.confidence, got.confidence, abs_tol=1e-12)
+
+
 def test_snapshot_inference_equals_the_model(model: TexploreModel) -> None:
     snap = model.snapshot()
     for s, a in _queries():
-        want, got = model.predict(s, a), snap.predict(s, a)
-        for f in range(4):
-            assert np.allclose(want.values[f], got.values[f])
-            assert np.allclose(want.probs[f], got.probs[f])
-        assert math.isclose(want.reward, got.reward, abs_tol=1e-12)
-        assert math.isclose(want.term_prob, got.term_prob, abs_tol=1e-12)
-        assert math.isclose(want.disagreement, got.disagreement, abs_tol=1e-12)
-        assert math.isclose(want.confidence, got.confidence, abs_tol=1e-12)
+        _assert_same_prediction(model.predict(s, a), snap.predict(s, a))
 
 
 def test_sampler_follows_the_predicted_distribution(model: TexploreModel) -> None:
@@ -192,12 +195,7 @@ def test_shrunk_snapshot_equals_the_shrunk_model() -> None:
         if k % 50 == 49:  # snapshots along the way: cached trees must follow the changes
             snap = m.snapshot()
             for q, act in _queries(40):
-                want, got = m.predict(q, act), snap.predict(q, act)
-                for f in range(4):
-                    assert np.allclose(want.values[f], got.values[f])
-                    assert np.allclose(want.probs[f], got.probs[f])
-                assert math.isclose(want.reward, got.reward, abs_tol=1e-12)
-                assert math.isclose(want.term_prob, got.term_prob, abs_tol=1e-12)
+                _assert_same_prediction(m.predict(q, act), snap.predict(q, act))
     # Shrinking spreads probability: the shrunk model gives some outcomes the raw one never
     # predicts at that (state, action), and never removes one.
     wider = 0

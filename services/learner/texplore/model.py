@@ -240,12 +240,12 @@ class TexploreModel:
 
     # -- snapshot -------------------------------------------------------------------------
 
-    def _flat_tree(self, key: int, tree: C45Tree, forest: Forest) -> tuple:
+    def _flat_tree(self, key: int, tree: C45Tree, forest: Forest, class_values: np.ndarray
+                   ) -> tuple:
         """A tree's flat arrays; an unchanged shape only refreshes its dirty leaves' probs
         (the cached arrays are private: :meth:`snapshot` concatenates copies). With leaf
         shrinkage every count on a changed tree's paths moves its leaves, so a changed tree
         is flattened anew."""
-        class_values = np.asarray(forest.class_values, dtype=np.float64)
         cached = self._flat_cache.get(key)
         shrunk: dict[int, np.ndarray] | None = None
         if forest.leaf_shrink > 0:
@@ -306,11 +306,12 @@ class TexploreModel:
         for o, forest in enumerate(self.forests):
             if isinstance(forest, M5Output):
                 continue
+            cv = np.asarray(forest.class_values, dtype=np.float64)
             for t, tree in enumerate(forest.trees):
                 if tree.root is None:
                     continue
                 feat, kind, thr, tru, fal, leaf, starts, vals, probs = self._flat_tree(
-                    o * self.n_trees + t, tree, forest)
+                    o * self.n_trees + t, tree, forest, cv)
                 roots[o, t] = n_nodes
                 internal = leaf < 0
                 parts.append((
