@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run an agents x envs x seeds matrix (rtmba experiment --help)")
     sub.add_parser("plot", add_help=False,
                    help="learning curves from run directories (rtmba plot --help)")
+    sub.add_parser("summary", add_help=False,
+                   help="tables of cumulative reward from run directories, beside the "
+                        "reference (rtmba summary --help)")
     sub.add_parser("heatmap", add_help=False,
                    help="a PNG of where the agent went in a run (rtmba heatmap --help)")
     run = sub.add_parser("run", help="start a router and all four services; run N episodes")
@@ -272,6 +275,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from rtmba.plots import main as plot_main
 
         return plot_main(argv[1:])
+    if argv and argv[0] == "summary":
+        from rtmba.report import main as summary_main
+
+        return summary_main(argv[1:])
     if argv and argv[0] == "heatmap":
         from rtmba.heatmap import main as heatmap_main
 

@@ -25,12 +25,19 @@ import socket
 import subprocess
 import sys
 import time
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from rtmba.plots import load_reference, plot_all, read_episode_rows, reference_table
+from rtmba.plots import (
+    load_reference,
+    plot_all,
+    read_episode_rows,
+    reference_table,
+    run_variant,
+)
 from rtmba.summary import Run, parse_windows, write_results, write_summary
 
 REPO = Path(__file__).resolve().parents[1]
@@ -396,8 +403,17 @@ class Experiment:
                 continue
             rows = read_episode_rows(c.dir / "episodes.csv")[:n]
             runs.append(Run(c.agent, c.env, c.seed, [r[0] for r in rows], [r[1] for r in rows],
-                            [r[2] for r in rows]))
+                            [r[2] for r in rows], self._variant(c)))
         return runs
+
+    @staticmethod
+    def _variant(cell: Cell) -> str:
+        """The cell's settings as the reference names them, from the config its run wrote
+        (env options and history come from --env-opt and --run-arg alike)."""
+        try:
+            return run_variant(cell.env, tomllib.loads((cell.dir / "config.toml").read_text()))
+        except (OSError, tomllib.TOMLDecodeError):
+            return ""
 
     def write_outputs(self) -> None:
         runs = self.finished_runs()

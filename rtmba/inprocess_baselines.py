@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from rtmba.plots import run_variant
 from rtmba.summary import LIFETIMES, Run, lifetime_reward, t_critical
 from services.env.base import Environment
 from services.env.registry import make_env
@@ -144,7 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         results = run_episodes(env, agent, args.episodes, args.max_steps, seed)
         returns = [r for r, _ in results]
         steps = [n for _, n in results]
-        runs.append(Run(args.agent, args.env, seed, returns, steps, [0.0] * len(steps)))
+        runs.append(Run(args.agent, args.env, seed, returns, steps, [0.0] * len(steps),
+                        run_variant(args.env, {"env": {"options": env_opts}})))
         per_seed[str(seed)] = {"windows": window_means(returns), "steps": int(sum(steps)),
                                "seconds": round(time.perf_counter() - t0, 1)}
         if life is not None:

@@ -78,11 +78,10 @@ def load_reference(ref_dir: Path = REFERENCE_DIR) -> Reference:
     return ref
 
 
-def reference_table(ref: Reference) -> dict[tuple[str, str], dict[str, float]]:
-    """Window means of the default settings in episode windows only (for summary.md)."""
-    return {(env, agent): {w: v for w, v in d.items() if w != "all"}
-            for (env, agent, variant), d in ref.windows.items()
-            if not variant and any(w != "all" for w in d)}
+def reference_table(ref: Reference) -> dict[tuple[str, str, str], dict[str, float]]:
+    """Window means by (env, agent, variant), episode windows only (for summary.md)."""
+    return {key: {w: v for w, v in d.items() if w != "all"}
+            for key, d in ref.windows.items() if any(w != "all" for w in d)}
 
 
 def _off(value: object) -> bool:

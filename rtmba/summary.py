@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s"]
+RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s", "variant"]
 
 # The thesis's time-constrained lifetimes L (steps); L < 2 N A for each (ALGORITHMS.md).
 LIFETIMES: dict[str, int] = {
@@ -161,6 +161,11 @@ class Run:
     def total_steps(self) -> int:
         return sum(self.steps)
 
+    @property
+    def label(self) -> str:
+        """The row name in tables: runs of one agent with other settings are other rows."""
+        return f"{self.agent} [{self.variant}]" if self.variant else self.agent
+
 
 def write_results(path: Path, runs: Iterable[Run]) -> int:
     """Write the tidy results.csv; returns the number of rows."""
@@ -171,25 +176,28 @@ def write_results(path: Path, runs: Iterable[Run]) -> int:
         w.writerow(RESULT_COLUMNS)
         for run in runs:
             for i, (r, n, t) in enumerate(zip(run.rewards, run.steps, run.wall_s, strict=True)):
-                w.writerow([run.agent, run.env, run.seed, i + 1, f"{r:.10g}", n, f"{t:.3f}"])
+                w.writerow([run.agent, run.env, run.seed, i + 1, f"{r:.10g}", n, f"{t:.3f}",
+                            run.variant])
                 rows += 1
     tmp.replace(path)
     return rows
 
 
 def read_results(path: Path) -> list[Run]:
-    """Runs from a results.csv, grouped by (agent, env, seed), episodes in order."""
-    grouped: dict[tuple[str, str, int], list[tuple[int, float, int, float]]] = defaultdict(list)
+    """Runs from a results.csv, grouped by (agent, env, seed, variant), episodes in order.
+    Files written before the ``variant`` column read as the default settings."""
+    grouped: dict[tuple[str, str, int, str], list[tuple[int, float, int, float]]] = \
+        defaultdict(list)
     with path.open() as fh:
         for row in csv.DictReader(fh):
-            key = (row["agent"], row["env"], int(row["seed"]))
+            key = (row["agent"], row["env"], int(row["seed"]), row.get("variant") or "")
             grouped[key].append((int(row["episode"]), float(row["reward"]), int(row["steps"]),
                                  float(row["wall_s"] or 0.0)))
     runs = []
-    for (agent, env, seed), eps in grouped.items():
+    for (agent, env, seed, variant), eps in grouped.items():
         eps.sort()
         runs.append(Run(agent, env, seed, [e[1] for e in eps], [e[2] for e in eps],
-                        [e[3] for e in eps]))
+                        [e[3] for e in eps], variant))
     return runs
 
 
@@ -198,7 +206,8 @@ def read_results(path: Path) -> list[Run]:
 
 def summarize(runs: Sequence[Run], lifetimes: dict[str, int] | None = None,
               windows: Sequence[tuple[int, int]] | None = None) -> dict[str, Any]:
-    """Per env and agent: lifetime and window statistics across seeds.
+    """Per env and agent (with its settings: :attr:`Run.label`): lifetime and window
+    statistics across seeds.
 
     Per env the lifetime used is ``min(L, the shortest run's steps)`` so every seed and
     agent is measured over the same steps. Windows default to :func:`default_windows`
@@ -208,7 +217,7 @@ def summarize(runs: Sequence[Run], lifetimes: dict[str, int] | None = None,
     lifetimes = LIFETIMES if lifetimes is None else lifetimes
     by_env: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
     for run in runs:
-        by_env[run.env][run.agent].append(run)
+        by_env[run.env][run.label].append(run)
     out: dict[str, Any] = {}
     for env, agents in by_env.items():
         all_runs = [r for rs in agents.values() for r in rs]
@@ -222,7 +231,8 @@ def summarize(runs: Sequence[Run], lifetimes: dict[str, int] | None = None,
                                    "windows": [window_label(w) for w in wins], "agents": {}}
         for agent, rs in agents.items():
             rs = sorted(rs, key=lambda r: r.seed)
-            a: dict[str, Any] = {"seeds": [r.seed for r in rs],
+            a: dict[str, Any] = {"agent": rs[0].agent, "variant": rs[0].variant,
+                                 "seeds": [r.seed for r in rs],
                                  "episodes": min(len(r.rewards) for r in rs), "windows": {}}
             if life is not None and life > 0:
                 vals = [lifetime_reward(r.rewards, r.steps, life) for r in rs]
@@ -259,12 +269,13 @@ def reference_windows(runs: Sequence[Run], ref: dict[str, float]) -> dict[str, S
 
 
 def render_markdown(summary: dict[str, Any], runs: Sequence[Run],
-                    reference: dict[tuple[str, str], dict[str, float]] | None = None,
+                    reference: dict[tuple[str, str, str], dict[str, float]] | None = None,
                     title: str = "Experiment summary", preamble: Sequence[str] = ()) -> str:
     """summary.md: per env, a table of cumulative rewards (lifetime and windows), then the
     per-episode means in the reference's windows beside the reference where it has any.
 
-    ``reference`` maps (env, agent) to {window label: mean return per episode}.
+    ``reference`` maps (env, agent, variant) to {window label: mean return per episode}:
+    each row is compared with the reference run of its own settings only.
     """
     lines = [f"# {title}", ""]
     lines += list(preamble)
@@ -297,11 +308,12 @@ def render_markdown(summary: dict[str, Any], runs: Sequence[Run],
                     for w in e["windows"]]
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
-        refs = {agent: reference[(env, agent)] for agent in e["agents"]
-                if reference and (env, agent) in reference}
-        mine_by_agent = {agent: reference_windows(
-            [r for r in runs if r.env == env and r.agent == agent], ref)
-            for agent, ref in refs.items()}
+        keys = {label: (env, a["agent"], a["variant"]) for label, a in e["agents"].items()}
+        refs = {label: reference[key] for label, key in keys.items()
+                if reference and key in reference}
+        mine_by_agent = {label: reference_windows(
+            [r for r in runs if r.env == env and r.label == label], ref)
+            for label, ref in refs.items()}
         # Only agents with at least one of the reference's windows are worth a table.
         refs = {a: ref for a, ref in refs.items()
                 if any(m is not None for m in mine_by_agent[a].values())}
@@ -322,11 +334,12 @@ def render_markdown(summary: dict[str, Any], runs: Sequence[Run],
 
 def write_summary(path_md: Path, runs: Sequence[Run], lifetimes: dict[str, int] | None = None,
                   windows: Sequence[tuple[int, int]] | None = None,
-                  reference: dict[tuple[str, str], dict[str, float]] | None = None,
-                  preamble: Sequence[str] = ()) -> dict[str, Any]:
+                  reference: dict[tuple[str, str, str], dict[str, float]] | None = None,
+                  preamble: Sequence[str] = (), title: str = "Experiment summary",
+                  ) -> dict[str, Any]:
     """Write summary.md and, beside it, summary.json (the same numbers, unrounded)."""
     summary = summarize(runs, lifetimes, windows)
-    text = render_markdown(summary, runs, reference, preamble=preamble)
+    text = render_markdown(summary, runs, reference, title=title, preamble=preamble)
     path_md.write_text(text)
     path_md.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary

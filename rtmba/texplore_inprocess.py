@@ -149,9 +149,12 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
             out.writerow([i + 1, ret, n, round(end - last_end, 3), int(term), total])
             last_end = end
     opts = "".join(f"{k} = {json.dumps(v)}\n" for k, v in env_opts.items())
+    # The history goes where a bus run keeps it, so the run is named by its settings.
+    history = (f"\n[learner.options]\nhistory = {cfg.history}\n"
+               f"\n[planner.options]\nhistory = {cfg.history}\n") if cfg.history else ""
     (path / "config.toml").write_text(
         f'[run]\nagent = "texplore"\nseed = {res.seed}\n\n[env]\nname = "{env_name}"\n'
-        + (f"\n[env.options]\n{opts}" if opts else ""))
+        + (f"\n[env.options]\n{opts}" if opts else "") + history)
     (path / "result.json").write_text(json.dumps(
         {"config": asdict(cfg), "seed": res.seed, "cumulative": res.cumulative,
          "returns": res.returns, "rewards": res.rewards}))

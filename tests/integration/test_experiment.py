@@ -59,12 +59,12 @@ def test_experiment_tiny_matrix(processes: Processes, tmp_path: Path) -> None:
     with (out / "results.csv").open() as fh:
         reader = csv.DictReader(fh)
         assert reader.fieldnames == ["agent", "env", "seed", "episode", "reward", "steps",
-                                     "wall_s"]
+                                     "wall_s", "variant"]
         rows = list(reader)
     assert len(rows) == len(cells) * EPISODES
     runs: dict[tuple[str, int], list[dict[str, str]]] = defaultdict(list)
     for r in rows:
-        assert r["env"] == "taxi"
+        assert r["env"] == "taxi" and r["variant"] == ""  # the reference's own settings
         runs[(r["agent"], int(r["seed"]))].append(r)
     for (agent, seed), eps in runs.items():
         with (out / "taxi" / agent / f"seed{seed}" / "episodes.csv").open() as fh:

@@ -99,7 +99,7 @@ def test_results_round_trip_and_files(tmp_path: Path) -> None:
         got = back[(r.agent, r.env, r.seed)]
         assert got.rewards == r.rewards and got.steps == r.steps
     md = tmp_path / "summary.md"
-    ref = {("taxi", "a"): {"1-2": -100.0, "3-4": 7.0}}
+    ref = {("taxi", "a", ""): {"1-2": -100.0, "3-4": 7.0}}
     s = write_summary(md, read_results(path), windows=[(1, 2), (3, 4)], reference=ref)
     text = md.read_text()
     assert "## taxi" in text and "## mine" in text
@@ -107,3 +107,32 @@ def test_results_round_trip_and_files(tmp_path: Path) -> None:
     assert "| a (rtmba) | -9.0 ± 19.1 | 2.5 ± 12.7 |" in text
     assert "| a (reference) | -100 | 7 |" in text
     assert json.loads(md.with_suffix(".json").read_text()) == json.loads(json.dumps(s))
+
+
+def test_settings_are_rows_of_their_own_beside_their_own_reference(tmp_path: Path) -> None:
+    binned = [Run("a", "taxi", s, [-4.0, -2.0], [4, 2], [0.0, 0.0], "nstates10") for s in (1, 2)]
+    plain = [Run("a", "taxi", s, [-8.0, -6.0], [8, 6], [0.0, 0.0]) for s in (1, 2)]
+    path = tmp_path / "results.csv"
+    write_results(path, binned + plain)
+    back = read_results(path)
+    assert sorted(r.variant for r in back) == ["", "", "nstates10", "nstates10"]
+    s = summarize(back, windows=[(1, 2)])
+    agents = s["taxi"]["agents"]
+    assert set(agents) == {"a", "a [nstates10]"}
+    assert agents["a [nstates10]"]["windows"]["1-2"]["mean"] == -6.0
+    assert agents["a"]["windows"]["1-2"]["mean"] == -14.0
+    assert agents["a [nstates10]"]["variant"] == "nstates10" and agents["a"]["agent"] == "a"
+    ref = {("taxi", "a", "nstates10"): {"1-2": -1.0}, ("taxi", "a", ""): {"1-2": -99.0}}
+    write_summary(tmp_path / "summary.md", back, windows=[(1, 2)], reference=ref)
+    text = (tmp_path / "summary.md").read_text()
+    assert "| a [nstates10] (rtmba) | -3.0 ± 0.0 |" in text
+    assert "| a [nstates10] (reference) | -1 |" in text
+    assert "| a (rtmba) | -7.0 ± 0.0 |" in text and "| a (reference) | -99 |" in text
+
+
+def test_results_without_a_variant_column_read_as_default_settings(tmp_path: Path) -> None:
+    path = tmp_path / "results.csv"
+    path.write_text("agent,env,seed,episode,reward,steps,wall_s\n"
+                    "a,taxi,1,2,-3,3,0.1\na,taxi,1,1,-5,5,0.1\n")
+    (run,) = read_results(path)
+    assert run.variant == "" and run.rewards == [-5.0, -3.0] and run.label == "a"

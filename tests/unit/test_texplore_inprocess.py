@@ -24,13 +24,15 @@ def test_a_short_run_counts_every_step_and_closes_its_episodes() -> None:
 
 
 def test_out_writes_run_dirs_that_plot_and_summary_read(tmp_path: Path, capsys) -> None:
-    main(["--env", "tworooms", "--env-opt", "delay=1", "--steps", "150", "--rollouts", "5",
-          "--max-steps", "40", "--seeds", "2", "3", "--out", str(tmp_path)])
+    main(["--env", "tworooms", "--env-opt", "delay=1", "--history", "1", "--steps", "150",
+          "--rollouts", "5", "--max-steps", "40", "--seeds", "2", "3", "--out", str(tmp_path)])
     for seed in (2, 3):
         d = tmp_path / f"seed{seed}"
         got = read_run_dir(d)
         assert got is not None
         assert (got.agent, got.env, got.seed) == ("texplore", "tworooms", seed)
+        # Named by its settings, history included, as a bus run with them would be.
+        assert got.variant == "delay1-hist1"
         result = json.loads((d / "result.json").read_text())
         assert len(result["rewards"]) == 150
         assert got.rewards == result["returns"] and len(got.rewards) >= 3

@@ -1,0 +1,91 @@
+"""Tables from run directories: cumulative reward over the time-constrained lifetime and
+in episode windows, mean and 95% interval across seeds, beside the reference run of the
+same settings.
+
+Any mix of ``rtmba run`` directories, ``rtmba.texplore_inprocess --out`` directories and
+experiment directories (their ``results.csv``) is read; runs are grouped by env, then by
+agent and settings (``texplore [nstates10]`` is Mountain Car on 10 bins), so a table never
+pools runs of different settings, and each row meets only the reference figures of its
+own settings. Writes ``summary.md`` and ``summary.json`` and prints the markdown.
+
+    rtmba summary runs/mc-10hz runs/mc-budgeted [--windows 1-10,11-20] [--lifetime 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from rtmba.plots import discover, load_reference, reference_table
+from rtmba.summary import LIFETIMES, Run, parse_windows, write_summary
+
+
+def _windows(text: str) -> list[tuple[int, int]]:
+    try:
+        return parse_windows(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rtmba summary", description=__doc__.splitlines()[0])
+    p.add_argument("dirs", nargs="+", metavar="DIR",
+                   help="run directories, or directories holding them (an experiment's --out)")
+    p.add_argument("--out", metavar="DIR",
+                   help="where summary.md and summary.json go (default: the first DIR)")
+    p.add_argument("--windows", type=_windows, metavar="A-B,...",
+                   help="episode windows (default 1-20,21-40,41-60,61-100,... of the fewest "
+                        "episodes any run has)")
+    p.add_argument("--episodes", type=_positive, metavar="N", help="use only the first N episodes")
+    p.add_argument("--lifetime", type=_positive, metavar="STEPS",
+                   help="cumulative reward over the first STEPS steps, for every env (default: "
+                        "the thesis's lifetime of each env that has one)")
+    p.add_argument("--no-reference", action="store_true", help="no reference figures")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    paths = [Path(d) for d in args.dirs]
+    missing = [str(p) for p in paths if not p.is_dir()]
+    if missing:
+        print(f"rtmba summary: not a directory: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    runs = discover(paths)
+    if args.episodes:
+        runs = [Run(r.agent, r.env, r.seed, r.rewards[:args.episodes], r.steps[:args.episodes],
+                    r.wall_s[:args.episodes], r.variant) for r in runs]
+    if not runs:
+        print("rtmba summary: no finished episodes under " + ", ".join(map(str, paths)),
+              file=sys.stderr)
+        return 1
+    lifetimes = dict(LIFETIMES)
+    if args.lifetime:
+        lifetimes = {r.env: args.lifetime for r in runs}
+    reference = None if args.no_reference else reference_table(load_reference())
+    out = Path(args.out) if args.out else paths[0]
+    out.mkdir(parents=True, exist_ok=True)
+    md = out / "summary.md"
+    seeds = sorted({r.seed for r in runs})
+    preamble = [f"{len(runs)} runs from {', '.join(map(str, paths))}; seeds "
+                f"{', '.join(map(str, seeds))}.", ""]
+    write_summary(md, runs, lifetimes, args.windows, reference, preamble, title="Summary")
+    sys.stdout.write(md.read_text())
+    print(f"wrote {md} and {md.with_suffix('.json')}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
