@@ -36,6 +36,7 @@ from rtmba.plots import (
     plot_all,
     read_episode_rows,
     reference_table,
+    run_mode,
     run_variant,
 )
 from rtmba.summary import Run, parse_windows, write_results, write_summary
@@ -403,17 +404,19 @@ class Experiment:
                 continue
             rows = read_episode_rows(c.dir / "episodes.csv")[:n]
             runs.append(Run(c.agent, c.env, c.seed, [r[0] for r in rows], [r[1] for r in rows],
-                            [r[2] for r in rows], self._variant(c)))
+                            [r[2] for r in rows], *self._settings(c)))
         return runs
 
     @staticmethod
-    def _variant(cell: Cell) -> str:
-        """The cell's settings as the reference names them, from the config its run wrote
-        (env options and history come from --env-opt and --run-arg alike)."""
+    def _settings(cell: Cell) -> tuple[str, str]:
+        """The cell's settings as the reference names them and how it planned, from the
+        config its run wrote (env options and history come from --env-opt and --run-arg
+        alike)."""
         try:
-            return run_variant(cell.env, tomllib.loads((cell.dir / "config.toml").read_text()))
+            conf = tomllib.loads((cell.dir / "config.toml").read_text())
         except (OSError, tomllib.TOMLDecodeError):
-            return ""
+            return "", ""
+        return run_variant(cell.env, conf), run_mode(conf)
 
     def write_outputs(self) -> None:
         runs = self.finished_runs()

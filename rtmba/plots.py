@@ -7,6 +7,8 @@ view; the env's lifetime L is marked). Reference curves and window means
 the same settings: a run directory's env options name its variant (``bins=10`` is the
 reference's ``--nstates 10``, ``lag=true`` on the car its brake lag, ``delay=2`` with a
 history its delay run), and a run with settings the reference never ran gets no curve.
+Runs of one agent with other settings or planned another way (``K 300``, ``10 Hz``) are
+curves of their own (:attr:`rtmba.summary.Run.label`).
 
     rtmba plot runs/exp1 [runs/exp2 | a run dir ...] [--out DIR]
 """
@@ -109,6 +111,17 @@ def run_variant(env: str, conf: dict) -> str:
     return "-".join(parts + ([] if hints else ["nohints"]))
 
 
+def run_mode(conf: dict) -> str:
+    """How a run planned, from its config: ``K <n>`` budgeted, ``<rate> Hz`` real time,
+    "" if its config does not say."""
+    actor = conf.get("actor", {})
+    if actor.get("rollouts"):
+        return f"K {int(actor['rollouts'])}"
+    if actor.get("rate_hz"):
+        return f"{float(actor['rate_hz']):g} Hz"
+    return ""
+
+
 # -- run directories ---------------------------------------------------------------------
 
 
@@ -123,7 +136,7 @@ def read_run_dir(path: Path) -> Run | None:
         agent = str(conf["run"]["agent"])
         env = str(conf["env"]["name"])
         seed = int(conf["run"].get("seed", conf["env"].get("seed", 0)))
-        variant = run_variant(env, conf)
+        variant, mode = run_variant(env, conf), run_mode(conf)
     except (tomllib.TOMLDecodeError, KeyError, ValueError, TypeError):
         return None
     rewards, steps, wall = [], [], []
@@ -131,7 +144,7 @@ def read_run_dir(path: Path) -> Run | None:
         rewards.append(row[0])
         steps.append(row[1])
         wall.append(row[2])
-    return Run(agent, env, seed, rewards, steps, wall, variant)
+    return Run(agent, env, seed, rewards, steps, wall, variant, mode)
 
 
 def read_episode_rows(path: Path) -> list[tuple[float, int, float]]:
@@ -220,34 +233,34 @@ def plot_env(env: str, runs: Sequence[Run], out_path: Path, reference: Reference
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    # One curve per agent and settings (Run.label): runs planned another way or with
+    # other env options are never averaged together, and each meets its own reference.
     by_agent: dict[str, list[Run]] = defaultdict(list)
     for r in runs:
-        by_agent[r.agent].append(r)
+        by_agent[r.label].append(r)
     episodes = min(len(r.rewards) for r in runs)
     w = smoothing if smoothing is not None else default_smoothing(episodes)
     lifetime = LIFETIMES.get(env) if lifetime is None else lifetime
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.8))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, agent in enumerate(sorted(by_agent)):
-        rs = by_agent[agent]
+    for k, label in enumerate(sorted(by_agent)):
+        rs = by_agent[label]
+        agent, variant = rs[0].agent, rs[0].variant
         color = colors[k % len(colors)]
         mean, half = mean_band([smooth(np.asarray(r.rewards), w) for r in rs])
         x = np.arange(1, mean.size + 1)
-        ax1.plot(x, mean, color=color, label=f"{agent} ({len(rs)} seeds)")
+        ax1.plot(x, mean, color=color, label=f"{label} ({len(rs)} seeds)")
         if half is not None:
             ax1.fill_between(x, mean - half, mean + half, color=color, alpha=0.2, lw=0)
         shortest = min(r.total_steps for r in rs)
         grid = np.linspace(0, shortest, 200)
         cm, ch = mean_band([_cumulative_on_grid(r, grid) for r in rs])
-        ax2.plot(grid, cm, color=color, label=agent)
+        ax2.plot(grid, cm, color=color, label=label)
         if ch is not None:
             ax2.fill_between(grid, cm - ch, cm + ch, color=color, alpha=0.2, lw=0)
         if reference is None:
             continue
-        variants = {r.variant for r in rs}
-        # Seeds of one agent with different settings have no one reference to stand by.
-        variant = variants.pop() if len(variants) == 1 else None
-        refs = reference.curves.get((env, agent, variant), []) if variant is not None else []
+        refs = reference.curves.get((env, agent, variant), [])
         for j, ref in enumerate(refs):
             y = smooth(np.asarray(ref.rewards[:mean.size]), w)
             seeds = ", ".join(str(r.seed) for r in refs)
@@ -257,11 +270,10 @@ def plot_env(env: str, runs: Sequence[Run], out_path: Path, reference: Reference
             if all(ref.steps):
                 rgrid = np.linspace(0, min(sum(ref.steps), max(shortest, 1)), 200)
                 ax2.plot(rgrid, _cumulative_on_grid(ref, rgrid), color=color, ls="--", lw=1)
-        for label, value in reference.windows.get((env, agent, variant or ""),
-                                                  {}).items() if variant is not None else ():
-            if label == "all":
+        for window, value in reference.windows.get((env, agent, variant), {}).items():
+            if window == "all":
                 continue
-            first, last = parse_windows(label)[0]
+            first, last = parse_windows(window)[0]
             if first > mean.size:
                 continue
             ax1.hlines(value, first, min(last, mean.size), color=color, lw=3, alpha=0.5)
@@ -321,7 +333,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     runs = discover(paths)
     if args.episodes:
         runs = [Run(r.agent, r.env, r.seed, r.rewards[:args.episodes], r.steps[:args.episodes],
-                    r.wall_s[:args.episodes], r.variant) for r in runs]
+                    r.wall_s[:args.episodes], r.variant, r.mode) for r in runs]
     if not runs:
         print("rtmba plot: no finished episodes under " + ", ".join(map(str, paths)),
               file=sys.stderr)

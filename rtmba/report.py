@@ -66,7 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     runs = discover(paths)
     if args.episodes:
         runs = [Run(r.agent, r.env, r.seed, r.rewards[:args.episodes], r.steps[:args.episodes],
-                    r.wall_s[:args.episodes], r.variant) for r in runs]
+                    r.wall_s[:args.episodes], r.variant, r.mode) for r in runs]
     if not runs:
         print("rtmba summary: no finished episodes under " + ", ".join(map(str, paths)),
               file=sys.stderr)

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s", "variant"]
+RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s", "variant",
+                  "mode"]
 
 # The thesis's time-constrained lifetimes L (steps); L < 2 N A for each (ALGORITHMS.md).
 LIFETIMES: dict[str, int] = {
@@ -156,6 +157,8 @@ class Run:
     # The run's settings in the reference curves' naming ("" = the reference's defaults;
     # see rtmba.plots.run_variant), so figures put it beside the matching reference run.
     variant: str = ""
+    # How it planned: "10 Hz" (real time), "K 300" (budgeted), "" where unknown.
+    mode: str = ""
 
     @property
     def total_steps(self) -> int:
@@ -163,8 +166,10 @@ class Run:
 
     @property
     def label(self) -> str:
-        """The row name in tables: runs of one agent with other settings are other rows."""
-        return f"{self.agent} [{self.variant}]" if self.variant else self.agent
+        """The row name in tables and figures: runs of one agent with other settings, or
+        planned another way, are other rows (``texplore [nstates10], 10 Hz``)."""
+        name = f"{self.agent} [{self.variant}]" if self.variant else self.agent
+        return f"{name}, {self.mode}" if self.mode else name
 
 
 def write_results(path: Path, runs: Iterable[Run]) -> int:
@@ -177,27 +182,29 @@ def write_results(path: Path, runs: Iterable[Run]) -> int:
         for run in runs:
             for i, (r, n, t) in enumerate(zip(run.rewards, run.steps, run.wall_s, strict=True)):
                 w.writerow([run.agent, run.env, run.seed, i + 1, f"{r:.10g}", n, f"{t:.3f}",
-                            run.variant])
+                            run.variant, run.mode])
                 rows += 1
     tmp.replace(path)
     return rows
 
 
 def read_results(path: Path) -> list[Run]:
-    """Runs from a results.csv, grouped by (agent, env, seed, variant), episodes in order.
-    Files written before the ``variant`` column read as the default settings."""
-    grouped: dict[tuple[str, str, int, str], list[tuple[int, float, int, float]]] = \
+    """Runs from a results.csv, grouped by (agent, env, seed, variant, mode), episodes in
+    order. Files written before the ``variant`` and ``mode`` columns read as the default
+    settings and an unknown mode."""
+    grouped: dict[tuple[str, str, int, str, str], list[tuple[int, float, int, float]]] = \
         defaultdict(list)
     with path.open() as fh:
         for row in csv.DictReader(fh):
-            key = (row["agent"], row["env"], int(row["seed"]), row.get("variant") or "")
+            key = (row["agent"], row["env"], int(row["seed"]), row.get("variant") or "",
+                   row.get("mode") or "")
             grouped[key].append((int(row["episode"]), float(row["reward"]), int(row["steps"]),
                                  float(row["wall_s"] or 0.0)))
     runs = []
-    for (agent, env, seed, variant), eps in grouped.items():
+    for (agent, env, seed, variant, mode), eps in grouped.items():
         eps.sort()
         runs.append(Run(agent, env, seed, [e[1] for e in eps], [e[2] for e in eps],
-                        [e[3] for e in eps], variant))
+                        [e[3] for e in eps], variant, mode))
     return runs
 
 
@@ -232,6 +239,7 @@ def summarize(runs: Sequence[Run], lifetimes: dict[str, int] | None = None,
         for agent, rs in agents.items():
             rs = sorted(rs, key=lambda r: r.seed)
             a: dict[str, Any] = {"agent": rs[0].agent, "variant": rs[0].variant,
+                                 "mode": rs[0].mode,
                                  "seeds": [r.seed for r in rs],
                                  "episodes": min(len(r.rewards) for r in rs), "windows": {}}
             if life is not None and life > 0:

@@ -154,7 +154,8 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
                f"\n[planner.options]\nhistory = {cfg.history}\n") if cfg.history else ""
     (path / "config.toml").write_text(
         f'[run]\nagent = "texplore"\nseed = {res.seed}\n\n[env]\nname = "{env_name}"\n'
-        + (f"\n[env.options]\n{opts}" if opts else "") + history)
+        + (f"\n[env.options]\n{opts}" if opts else "") + history
+        + f"\n[actor]\nrollouts = {cfg.rollouts}\n")
     (path / "result.json").write_text(json.dumps(
         {"config": asdict(cfg), "seed": res.seed, "cumulative": res.cumulative,
          "returns": res.returns, "rewards": res.rewards}))

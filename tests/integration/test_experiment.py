@@ -59,12 +59,13 @@ def test_experiment_tiny_matrix(processes: Processes, tmp_path: Path) -> None:
     with (out / "results.csv").open() as fh:
         reader = csv.DictReader(fh)
         assert reader.fieldnames == ["agent", "env", "seed", "episode", "reward", "steps",
-                                     "wall_s", "variant"]
+                                     "wall_s", "variant", "mode"]
         rows = list(reader)
     assert len(rows) == len(cells) * EPISODES
     runs: dict[tuple[str, int], list[dict[str, str]]] = defaultdict(list)
     for r in rows:
         assert r["env"] == "taxi" and r["variant"] == ""  # the reference's own settings
+        assert r["mode"] == {"rmax": "K 1", "texplore": "K 20"}[r["agent"]]
         runs[(r["agent"], int(r["seed"]))].append(r)
     for (agent, seed), eps in runs.items():
         with (out / "taxi" / agent / f"seed{seed}" / "episodes.csv").open() as fh:
@@ -83,14 +84,15 @@ def test_experiment_tiny_matrix(processes: Processes, tmp_path: Path) -> None:
         life = [lifetime([float(e["reward"]) for e in eps], [int(e["steps"]) for e in eps],
                          summary["lifetime"]) for eps in per_seed]
         window = [sum(float(e["reward"]) for e in eps) for eps in per_seed]
-        got = summary["agents"][agent]
+        label = f"{agent}, {'K 1' if agent == 'rmax' else 'K 20'}"  # planned differently
+        got = summary["agents"][label]
         for values, stat in ((life, got["lifetime"]), (window, got["windows"]["1-3"])):
             mean = sum(values) / 2
             half = T95_DF1 * abs(values[0] - values[1]) / 2  # sd / sqrt(2) for two values
             assert math.isclose(stat["mean"], mean, abs_tol=1e-6)
             assert math.isclose(stat["ci95"], half, abs_tol=1e-6)
         cell = lambda v: f"{sum(v) / 2:.1f} ± {T95_DF1 * abs(v[0] - v[1]) / 2:.1f}"  # noqa: E731
-        assert f"| {agent} | 2 | {cell(life)} | {cell(window)} |" in md
+        assert f"| {label} | 2 | {cell(life)} | {cell(window)} |" in md
 
     # Resuming: every cell is finished, so nothing runs again.
     stamps = {c: (out / "taxi" / c[0] / f"seed{c[1]}" / "episodes.csv").stat().st_mtime_ns

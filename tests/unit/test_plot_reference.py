@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from rtmba.plots import load_reference, plot_env, read_run_dir, run_variant
+from rtmba.plots import load_reference, plot_env, read_run_dir, run_mode, run_variant
 from rtmba.summary import Run
 
 
@@ -66,8 +66,11 @@ def test_a_binned_run_is_drawn_beside_the_binned_reference(tmp_path: Path) -> No
         labels[name] = list(_last_labels)
     assert any("nstates10" in label for label in labels["binned"])
     assert any("reference" in label and "nstates10" not in label for label in labels["plain"])
-    # Seeds with different settings: no one reference stands beside them.
-    assert not any("reference C++" in label for label in labels["mixed"])
+    # Runs with different settings are two curves, each beside its own reference run.
+    mixed = labels["mixed"]
+    assert "texplore [nstates10] (1 seeds)" in mixed and "texplore (1 seeds)" in mixed
+    assert sum("reference C++ (nstates10" in label for label in mixed) == 1
+    assert sum("reference C++ (seed" in label for label in mixed) == 1
 
 
 _last_labels: list[str] = []
@@ -95,3 +98,23 @@ def test_runs_keep_their_variant_through_plot_main(tmp_path: Path) -> None:
     _run_dir(tmp_path / "runs" / "s1", '\n[env.options]\nbins = "10"\n')
     (run,) = discover([tmp_path / "runs"])
     assert run.variant == "nstates10" and isinstance(run, Run)
+
+
+@pytest.mark.parametrize("actor, want", [
+    ({"rate_hz": 10.0, "rollouts": 300}, "K 300"),
+    ({"rate_hz": 10.0}, "10 Hz"),
+    ({"rate_hz": 2.5, "rollouts": None}, "2.5 Hz"),
+    ({}, ""),
+])
+def test_run_mode(actor: dict, want: str) -> None:
+    assert run_mode({"actor": actor}) == want
+
+
+def test_runs_planned_another_way_are_curves_of_their_own(tmp_path: Path) -> None:
+    fast = read_run_dir(_run_dir(tmp_path / "f", '\n[actor]\nrate_hz = 10.0\n'))
+    budget = read_run_dir(_run_dir(tmp_path / "k", '\n[actor]\nrollouts = 300\n'))
+    assert fast is not None and budget is not None
+    assert (fast.label, budget.label) == ("texplore, 10 Hz", "texplore, K 300")
+    plot_env("mountaincar", [fast, budget], tmp_path / "both.png", load_reference())
+    assert "texplore, 10 Hz (1 seeds)" in _last_labels
+    assert "texplore, K 300 (1 seeds)" in _last_labels

@@ -136,3 +136,20 @@ def test_results_without_a_variant_column_read_as_default_settings(tmp_path: Pat
                     "a,taxi,1,2,-3,3,0.1\na,taxi,1,1,-5,5,0.1\n")
     (run,) = read_results(path)
     assert run.variant == "" and run.rewards == [-5.0, -3.0] and run.label == "a"
+
+
+def test_modes_are_rows_of_their_own(tmp_path: Path) -> None:
+    fast = Run("a", "taxi", 1, [-4.0], [4], [0.0], "", "10 Hz")
+    budget = Run("a", "taxi", 1, [-8.0], [8], [0.0], "", "K 300")
+    path = tmp_path / "results.csv"
+    write_results(path, [fast, budget])
+    back = read_results(path)
+    assert sorted(r.label for r in back) == ["a, 10 Hz", "a, K 300"]
+    agents = summarize(back, windows=[(1, 1)])["taxi"]["agents"]
+    assert agents["a, 10 Hz"]["windows"]["1-1"]["mean"] == -4.0
+    assert agents["a, K 300"]["mode"] == "K 300"
+    # Both planned ways meet the same reference figures (the reference's settings).
+    write_summary(tmp_path / "s.md", back, windows=[(1, 1)],
+                  reference={("taxi", "a", ""): {"1-1": -9.0}})
+    text = (tmp_path / "s.md").read_text()
+    assert "| a, 10 Hz (reference) | -9 |" in text and "| a, K 300 (rtmba) | -8.0 |" in text

@@ -32,7 +32,7 @@ def test_out_writes_run_dirs_that_plot_and_summary_read(tmp_path: Path, capsys) 
         assert got is not None
         assert (got.agent, got.env, got.seed) == ("texplore", "tworooms", seed)
         # Named by its settings, history included, as a bus run with them would be.
-        assert got.variant == "delay1-hist1"
+        assert got.variant == "delay1-hist1" and got.mode == "K 5"
         result = json.loads((d / "result.json").read_text())
         assert len(result["rewards"]) == 150
         assert got.rewards == result["returns"] and len(got.rewards) >= 3
