@@ -6,13 +6,15 @@ Counts the states the actor acted in (``s`` of every logged experience), per pai
 integer features, and draws them on a log colour scale. Environments that know their
 landmarks (``landmarks()``: name -> list of (x feature value, y feature value) by feature
 name) get them marked, e.g. Fuel World's fuel stations and goal. Also writes the counts
-as CSV beside the PNG.
+as CSV beside the PNG, and a JSON of the visits on each kind of landmark (how many, on
+how many of its cells, the busiest cells), so "which fuel stations did it try" is a number.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 import tomllib
 from collections.abc import Sequence
@@ -97,6 +99,23 @@ def write_csv(counts: np.ndarray, info: dict[str, object], x: str, y: str, out: 
                 writer.writerow([r + y0, c + x0, int(n)])
 
 
+def landmark_visits(counts: np.ndarray, info: dict[str, object], top: int = 5
+                    ) -> dict[str, dict[str, object]]:
+    """Per kind of landmark: its cells, how many were visited, the visits on them, and
+    the ``top`` busiest as [x, y, visits]."""
+    x0, y0 = int(info["x_min"]), int(info["y_min"])  # type: ignore[call-overload]
+    out: dict[str, dict[str, object]] = {}
+    for name, cells in dict(info["landmarks"]).items():  # type: ignore[call-overload]
+        inside = [(int(cx), int(cy)) for cx, cy in cells
+                  if 0 <= cy - y0 < counts.shape[0] and 0 <= cx - x0 < counts.shape[1]]
+        seen = sorted(((int(counts[cy - y0, cx - x0]), cx, cy) for cx, cy in inside),
+                      key=lambda t: (-t[0], t[1], t[2]))
+        out[name] = {"cells": len(inside), "cells_visited": sum(n > 0 for n, _, _ in seen),
+                     "visits": sum(n for n, _, _ in seen),
+                     "top": [[cx, cy, n] for n, cx, cy in seen[:top] if n > 0]}
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="rtmba heatmap", description=__doc__.splitlines()[0])
     p.add_argument("run_dir", help="a run directory (rtmba run --run-dir)")
@@ -121,7 +140,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     title = f"{info['env']}: {int(counts.sum()):,} visits, {run_dir.name}"
     draw(counts, info, args.x, args.y, out, title)
     write_csv(counts, info, args.x, args.y, out.with_suffix(".csv"))
+    marks = landmark_visits(counts, info)
+    out.with_suffix(".json").write_text(json.dumps(
+        {"env": info["env"], "x": args.x, "y": args.y, "visits": int(counts.sum()),
+         "cells_visited": int((counts > 0).sum()), "landmarks": marks}, indent=1) + "\n")
     print(f"{out} ({int(counts.sum())} visits in {int((counts > 0).sum())} cells)")
+    for name, m in marks.items():
+        busiest = ", ".join(f"({x}, {y}) {n}" for x, y, n in m["top"])  # type: ignore[attr-defined]
+        print(f"  {name}: {m['visits']} visits on {m['cells_visited']} of {m['cells']} cells"
+              + (f"; busiest ({args.x}, {args.y}): {busiest}" if busiest else ""))
     return 0
 
 

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import pytest
 
-from rtmba.heatmap import main, visit_counts
+from rtmba.heatmap import landmark_visits, main, visit_counts
 from services.actor.experience_log import ExperienceLog
 
 
@@ -47,3 +48,21 @@ def test_writes_a_png_and_csv_and_refuses_bad_features(tmp_path: Path,
     assert main([str(run), "--x", "speed"]) == 2
     assert "'speed' is not a feature of fuelworld" in capsys.readouterr().err
     assert main([str(tmp_path / "nowhere")]) == 2
+
+
+def test_landmark_visits_count_the_stations_tried(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture) -> None:
+    # Three visits on the station at (col 9, row 20), one on (3, 0), one on the goal.
+    run = _run_dir(tmp_path, [(20, 9), (20, 9), (20, 9), (0, 3), (11, 24), (10, 10)])
+    counts, info = visit_counts(run, "col", "row")
+    marks = landmark_visits(counts, info, top=1)
+    assert marks["fuel station"] == {"cells": 62, "cells_visited": 2, "visits": 4,
+                                     "top": [[9, 20, 3]]}
+    assert marks["goal"]["visits"] == 1 and marks["start"]["visits"] == 0
+    assert marks["start"]["top"] == []
+    assert main([str(run), "--out", str(tmp_path / "v.png")]) == 0
+    saved = json.loads((tmp_path / "v.json").read_text())
+    assert saved["visits"] == 6 and saved["cells_visited"] == 4
+    assert saved["landmarks"]["fuel station"]["visits"] == 4
+    assert "fuel station: 4 visits on 2 of 62 cells; busiest (col, row): (9, 20) 3, (3, 0) 1" \
+        in capsys.readouterr().out
