@@ -334,7 +334,10 @@ def render_markdown(summary: dict[str, Any], runs: Sequence[Run],
                 ours = [m.fmt() if m is not None else "-"
                         for m in mine_by_agent[agent].values()]
                 lines.append("| " + " | ".join([f"{agent} (rtmba)", *ours]) + " |")
-                lines.append("| " + " | ".join([f"{agent} (reference)",
+                # The reference row is named by its settings alone: it planned its own way.
+                a = e["agents"][agent]
+                name = f"{a['agent']} [{a['variant']}]" if a["variant"] else a["agent"]
+                lines.append("| " + " | ".join([f"{name} (reference)",
                                                 *[f"{ref[k]:g}" for k in labels]]) + " |")
                 lines.append("")
     return "\n".join(lines) + "\n"

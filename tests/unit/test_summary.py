@@ -152,4 +152,5 @@ def test_modes_are_rows_of_their_own(tmp_path: Path) -> None:
     write_summary(tmp_path / "s.md", back, windows=[(1, 1)],
                   reference={("taxi", "a", ""): {"1-1": -9.0}})
     text = (tmp_path / "s.md").read_text()
-    assert "| a, 10 Hz (reference) | -9 |" in text and "| a, K 300 (rtmba) | -8.0 |" in text
+    assert "| a, 10 Hz (rtmba) | -4.0 |" in text and "| a, K 300 (rtmba) | -8.0 |" in text
+    assert text.count("| a (reference) | -9 |") == 2
