@@ -243,6 +243,7 @@ def plot_env(env: str, runs: Sequence[Run], out_path: Path, reference: Reference
     lifetime = LIFETIMES.get(env) if lifetime is None else lifetime
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.8))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    drawn: set[tuple[str, str]] = set()
     for k, label in enumerate(sorted(by_agent)):
         rs = by_agent[label]
         agent, variant = rs[0].agent, rs[0].variant
@@ -258,8 +259,11 @@ def plot_env(env: str, runs: Sequence[Run], out_path: Path, reference: Reference
         ax2.plot(grid, cm, color=color, label=label)
         if ch is not None:
             ax2.fill_between(grid, cm - ch, cm + ch, color=color, alpha=0.2, lw=0)
-        if reference is None:
+        # A reference run is drawn once, beside the first of our curves that shares its
+        # settings (a 10 Hz and a budgeted curve of the same settings share one).
+        if reference is None or (agent, variant) in drawn:
             continue
+        drawn.add((agent, variant))
         refs = reference.curves.get((env, agent, variant), [])
         for j, ref in enumerate(refs):
             y = smooth(np.asarray(ref.rewards[:mean.size]), w)

@@ -118,3 +118,5 @@ def test_runs_planned_another_way_are_curves_of_their_own(tmp_path: Path) -> Non
     plot_env("mountaincar", [fast, budget], tmp_path / "both.png", load_reference())
     assert "texplore, 10 Hz (1 seeds)" in _last_labels
     assert "texplore, K 300 (1 seeds)" in _last_labels
+    # The reference run of these settings is drawn once, not once per curve.
+    assert sum("reference C++" in label for label in _last_labels) == 1
