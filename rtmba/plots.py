@@ -327,21 +327,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def runs_of_dirs(prog: str, paths: Sequence[Path], episodes: int | None = None
+                 ) -> tuple[list[Run], int]:
+    """The runs under ``paths`` (the first ``episodes`` of each) for a command named
+    ``prog``, and 0; or no runs and its exit code (2: a path is not a directory, 1: no
+    finished episodes), the reason printed."""
+    missing = [str(p) for p in paths if not p.is_dir()]
+    if missing:
+        print(f"{prog}: not a directory: {', '.join(missing)}", file=sys.stderr)
+        return [], 2
+    runs = discover(paths)
+    if episodes:
+        runs = [Run(r.agent, r.env, r.seed, r.rewards[:episodes], r.steps[:episodes],
+                    r.wall_s[:episodes], r.variant, r.mode) for r in runs]
+    if not runs:
+        print(f"{prog}: no finished episodes under " + ", ".join(map(str, paths)),
+              file=sys.stderr)
+        return [], 1
+    return runs, 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     paths = [Path(d) for d in args.dirs]
-    missing = [str(p) for p in paths if not p.is_dir()]
-    if missing:
-        print(f"rtmba plot: not a directory: {', '.join(missing)}", file=sys.stderr)
-        return 2
-    runs = discover(paths)
-    if args.episodes:
-        runs = [Run(r.agent, r.env, r.seed, r.rewards[:args.episodes], r.steps[:args.episodes],
-                    r.wall_s[:args.episodes], r.variant, r.mode) for r in runs]
-    if not runs:
-        print("rtmba plot: no finished episodes under " + ", ".join(map(str, paths)),
-              file=sys.stderr)
-        return 1
+    runs, code = runs_of_dirs("rtmba plot", paths, args.episodes)
+    if code:
+        return code
     ref = None if args.no_reference else load_reference()
     for path in plot_all(runs, Path(args.out) if args.out else paths[0], ref, args.smooth):
         print(path)

@@ -18,8 +18,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from rtmba.plots import discover, load_reference, reference_table
-from rtmba.summary import LIFETIMES, Run, parse_windows, write_summary
+from rtmba.plots import load_reference, reference_table, runs_of_dirs
+from rtmba.summary import LIFETIMES, parse_windows, write_summary
 
 
 def _windows(text: str) -> list[tuple[int, int]]:
@@ -59,18 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     paths = [Path(d) for d in args.dirs]
-    missing = [str(p) for p in paths if not p.is_dir()]
-    if missing:
-        print(f"rtmba summary: not a directory: {', '.join(missing)}", file=sys.stderr)
-        return 2
-    runs = discover(paths)
-    if args.episodes:
-        runs = [Run(r.agent, r.env, r.seed, r.rewards[:args.episodes], r.steps[:args.episodes],
-                    r.wall_s[:args.episodes], r.variant, r.mode) for r in runs]
-    if not runs:
-        print("rtmba summary: no finished episodes under " + ", ".join(map(str, paths)),
-              file=sys.stderr)
-        return 1
+    runs, code = runs_of_dirs("rtmba summary", paths, args.episodes)
+    if code:
+        return code
     lifetimes = dict(LIFETIMES)
     if args.lifetime:
         lifetimes = {r.env: args.lifetime for r in runs}
