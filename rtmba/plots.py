@@ -23,7 +23,7 @@ import sys
 import tomllib
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -338,8 +338,8 @@ def runs_of_dirs(prog: str, paths: Sequence[Path], episodes: int | None = None
         return [], 2
     runs = discover(paths)
     if episodes:
-        runs = [Run(r.agent, r.env, r.seed, r.rewards[:episodes], r.steps[:episodes],
-                    r.wall_s[:episodes], r.variant, r.mode) for r in runs]
+        runs = [replace(r, rewards=r.rewards[:episodes], steps=r.steps[:episodes],
+                        wall_s=r.wall_s[:episodes]) for r in runs]
     if not runs:
         print(f"{prog}: no finished episodes under " + ", ".join(map(str, paths)),
               file=sys.stderr)
