@@ -44,6 +44,7 @@ class RunConfig:
     ee_uncertain: float = 0.0  # only when the trees' disagreement is at least this
     ee_terminal: bool = False  # R-Max style: such a pair ends the rollout
     ee_noop: float = 0.0  # only pairs predicted to leave the state unchanged this likely
+    ee_known: bool = False  # only in states visited for real (not ones the forest invents)
     history: int = 0  # last k actions in the model's input and the planner's state
     nstates: int | list[int] | None = None  # planner bins (None: 10, car bins on carvel)
     m5: str = "auto"  # M5 for continuous features ("auto"), "none" or "all"
@@ -52,6 +53,7 @@ class RunConfig:
     leaf_shrink: float = 0.0  # C4.5 leaves shrunk towards their parents (0: raw counts)
     max_states: int | None = None  # the planner's table bound (None: its memory budget)
     exact_k: float | None = None  # experienced reward/termination over the forest's (None: off)
+    exact_stays: bool = False  # the root's certain no-ops valued exactly, not by rollouts
     vanir_scale: str = "mean"  # VANIR's measures averaged over features ("mean") or summed
 
 
@@ -89,9 +91,10 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
                                                  cfg.ee_visits, cfg.ee_reward, cfg.ee_uncertain,
                                                  cfg.ee_terminal, cfg.ee_noop,
+                                                 cfg.ee_known,
                                                  cfg.vanir_scale),
                          history=cfg.history, nstates=nstates, max_states=cfg.max_states,
-                         exact_k=cfg.exact_k)
+                         exact_k=cfg.exact_k, exact_stays=cfg.exact_stays)
     recent: list[int] = []  # the last k actions, most recent first
     rng = np.random.default_rng(seed + 7919)
     for t in env.hints():
@@ -185,6 +188,11 @@ def main(argv: list[str] | None = None) -> None:
                    help="R-Max style: an unknown pair ends the rollout")
     p.add_argument("--ee-noop", type=float, default=0.0,
                    help="only pairs the model predicts leave the state unchanged this likely")
+    p.add_argument("--exact-stays", action="store_true",
+                   help="value the actions the model is sure change nothing exactly: "
+                        "reward + gamma V(s), not by their rollouts")
+    p.add_argument("--ee-known", action="store_true",
+                   help="only in states visited for real, not in ones the forest invents")
     p.add_argument("--gamma", type=float, default=RunConfig.gamma, help="planner discount")
     p.add_argument("--lam", type=float, default=RunConfig.lam, help="UCT lambda")
     p.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
@@ -220,11 +228,12 @@ def main(argv: list[str] | None = None) -> None:
                     relative=not args.absolute, epsilon=args.epsilon, variance=args.variance,
                     novelty=args.novelty, ee_visits=args.ee_visits, ee_reward=args.ee_reward,
                     ee_uncertain=args.ee_uncertain, ee_terminal=args.ee_terminal,
-                    ee_noop=args.ee_noop,
+                    ee_noop=args.ee_noop, ee_known=args.ee_known,
                     gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
                     history=args.history, nstates=nstates, m5=args.m5,
                     continuous_reward=args.continuous_reward, max_states=args.max_states,
-                    exact_k=args.exact_k, vanir_scale=args.vanir_scale,
+                    exact_k=args.exact_k, exact_stays=args.exact_stays,
+                    vanir_scale=args.vanir_scale,
                     leaf_shrink=args.leaf_shrink)
     results = []
     for seed in args.seeds:

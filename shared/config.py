@@ -266,7 +266,9 @@ class PlannerConfig(Section):
         "variance, novelty, lam, max_depth, slice_s, history, neighbours, "
         "max_states (the search table's bound; least recently reached states are dropped), "
         "exact_k (plan with experienced rewards, weight n / (n + k)), vanir_scale (mean: "
-        "VANIR's measures averaged over features, the reference's scale; or sum)")
+        "VANIR's measures averaged over features, the reference's scale; or sum), "
+        "ee_known (explicit exploration only in states visited for real), exact_stays "
+        "(the root's certain no-ops valued as reward + gamma V(s), not by rollouts)")
 
     @field_validator("id")
     @classmethod

@@ -74,6 +74,11 @@ class Exploration:
     # domains the unusual outcomes hide among actions believed to do nothing, while an
     # action whose effect is modelled reveals its outcome elsewhere by generalization).
     ee_noop: float = 0.0
+    # ... and only in a state the agent has been in for real (any action). The forest
+    # predicts each feature on its own, so rollouts pass through states it invents (Light
+    # World's sensors lit in combinations no room has); every such state is "untried", and
+    # without this gate its optimism pays the planner to dream instead of act.
+    ee_known: bool = False
     # How VANIR's two measures add up over a state's features. "mean" (the reference's,
     # the scale its v = 1, n = 3 were chosen on): the trees' disagreement averaged over the
     # outputs (features, reward, termination) and the novelty distance averaged over the
@@ -232,6 +237,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
             t += buf_v[q] * buf_p[q]
         t = min(max(t, 0.0), 1.0)
     n_seen = 0  # real experiences of this pair in this (discretised) state
+    key = np.int64(0)
     if fparams[10] >= 0.0 or fparams[5] > 0.0:  # exact_k or explicit exploration
         key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
         n_seen, r_sum, t_sum = visit_stats_core(key, a, ee[0], visit_start, ee[1], ee[2],
@@ -245,7 +251,11 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
     if fparams[4] != 0.0:
         bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows, highs)
     if fparams[5] > 0.0 and dis_total >= fparams[7] and p_stay >= fparams[9]:
-        if n_seen < fparams[5]:
+        known = True
+        if fparams[11] != 0.0:
+            i = np.searchsorted(ee[4], key)
+            known = i < ee[4].size and ee[4][i] == key
+        if n_seen < fparams[5] and known:
             if fparams[8] != 0.0:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
                 bonus = fparams[6] / (1.0 - fparams[0]) - r
                 t = 1.0
@@ -363,6 +373,7 @@ class UCTPlanner:
         nstates: int | list[int] | tuple[int, ...] = 10,
         max_states: int | None = None,
         exact_k: float | None = None,
+        exact_stays: bool = False,
     ) -> None:
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
@@ -381,6 +392,8 @@ class UCTPlanner:
         # (discretised) state plans with its observed mean reward and termination weighted
         # n / (n + exact_k) against the forest's prediction. None: the forest alone.
         self.exact_k = exact_k
+        # Value the root's certain no-ops exactly (see q_values) instead of by rollouts.
+        self.exact_stays = bool(exact_stays)
         self.evicted_states = 0  # states dropped from the full table, in all
         self.spec = spec
         self.gamma, self.lam, self.max_depth = gamma, lam, max_depth
@@ -425,9 +438,12 @@ class UCTPlanner:
         self._fparams = np.array([gamma, lam, max(spec.reward_range, 1.0) / (1.0 - gamma),
                                   variance, novelty, float(ex.ee_visits), ee_reward,
                                   ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop,
-                                  -1.0 if exact_k is None else float(exact_k)])
-        # Real visits by planner key: keys, counts, reward sums, termination sums.
-        self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+                                  -1.0 if exact_k is None else float(exact_k),
+                                  float(ex.ee_known)])
+        # Real visits by planner key: keys, counts, reward sums, termination sums, and the
+        # sorted distinct keys of every state visited (any action).
+        self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
+                    np.zeros(0, np.int64))
         self._snapshot: ForestSnapshot | None = None
         self.model_version: Any = None
 
@@ -485,8 +501,9 @@ class UCTPlanner:
         self.model_version = version
         self._arrs = snap.arrays()
         if self.exploration.ee_visits > 0 or self.exact_k is not None:
-            self._ee = (visit_keys(snap.visit_states, *self._kp), snap.visit_counts,
-                        snap.visit_rewards, snap.visit_terms)
+            keys = visit_keys(snap.visit_states, *self._kp)
+            self._ee = (keys, snap.visit_counts, snap.visit_rewards, snap.visit_terms,
+                        np.unique(keys))
         self._need = max(1, snap.n_trees * snap.max_leaf_size)
         self._counters[3] += 1  # every cached prediction is now stale
         self._counters[1] = 0  # so the pool can be reused from the start
@@ -514,6 +531,8 @@ class UCTPlanner:
         if max_rollouts is None and deadline_s is None:
             raise ValueError("give max_rollouts, deadline_s or both")
         root = self._root(root_state, history)
+        if self.exploration.ee_known and self.exploration.ee_visits > 0:
+            self._know_root(root)
         total = 0
         while max_rollouts is None or total < max_rollouts:
             if deadline_s is not None and time.perf_counter() >= deadline_s:
@@ -534,6 +553,19 @@ class UCTPlanner:
                 self._grow_pool()
         return total
 
+    def _know_root(self, root: np.ndarray) -> None:
+        """The root is a real state even before any action is taken in it: add it to the
+        known states, and drop its cached predictions made while it was not."""
+        known = self._ee[4]
+        key = state_key(root[: self.dim], *self._kp)
+        i = int(np.searchsorted(known, key))
+        if i < known.size and known[i] == key:
+            return
+        self._ee = (*self._ee[:4], np.insert(known, i, key))
+        sid = int(self._keymap.get(state_key(root, *self._kp), -1))
+        if sid >= 0:
+            self._cache[0][sid, :] = 0
+
     def _iparams(self) -> np.ndarray:
         snap = self._snapshot
         assert snap is not None
@@ -547,9 +579,54 @@ class UCTPlanner:
         return int(self._keymap.get(key, -1))
 
     def q_values(self, state: Any, history: Any = ()) -> np.ndarray:
-        """Q(s, .) (zeros for a state never planned from or through)."""
+        """Q(s, .) (zeros for a state never planned from or through).
+
+        With ``exact_stays``, an action the model is sure leaves the state as it is (a
+        pickup where nothing lies, a move into a wall) is worth its reward r plus gamma
+        V(s), with V(s) the best other action's value or, if staying pays more, the best
+        such r / (1 - gamma): exactly, where its rollouts only estimate it. Where rewards
+        are sparse the noise of that estimate (a maximum over noisy values) makes "wait
+        here" look best, so the agent stands still pressing a button instead of walking
+        to what it plans for.
+        """
         sid = self._sid(state, history)
-        return self._q[sid].copy() if sid >= 0 else np.zeros(self.num_actions)
+        if sid < 0:
+            return np.zeros(self.num_actions)
+        q = self._q[sid].copy()
+        if not self.exact_stays:
+            return q
+        stay = self._certain_stays(sid)
+        if stay.any() and not stay.all():
+            c_r, c_b = self._cache[1], self._cache[3]
+            r_stay = c_r[sid, stay] + c_b[sid, stay]
+            v = max(q[~stay].max(), r_stay.max() / (1.0 - self.gamma))
+            q[stay] = r_stay + self.gamma * v
+        return q
+
+    def _certain_stays(self, sid: int) -> np.ndarray:
+        """Per action: the current model predicts, with certainty, no change of state and
+        no termination (False wherever the cached prediction is stale, and always with an
+        action history, which every action changes)."""
+        stay = np.zeros(self.num_actions, dtype=bool)
+        if self.history or self._snapshot is None:
+            return stay
+        c_ver, _, c_t, _, c_off, c_len = self._cache
+        tol = self._arrs[10]
+        relative = bool(self._snapshot.relative)
+        s = self._states[sid, : self.dim]
+        for a in range(self.num_actions):
+            if c_ver[sid, a] != self._counters[3] or c_t[sid, a] > 0.0:
+                continue
+            same = True
+            for f in range(self.dim):
+                off, n = int(c_off[sid, a, f]), int(c_len[sid, a, f])
+                vals = self._pool_v[off: off + n]
+                target = 0.0 if relative else s[f]
+                if np.any(np.abs(vals - target) > tol[f]):
+                    same = False
+                    break
+            stay[a] = same
+        return stay
 
     def counts(self, state: Any, history: Any = ()) -> tuple[np.ndarray, float]:
         """(N(s, .), N(s)); counts start at 1."""

@@ -20,8 +20,10 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "novelty": float, "lam": float, "max_depth": int,
                             "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
-                            "ee_terminal": bool, "ee_noop": float, "publish_s": float,
-                            "max_states": int, "exact_k": float, "vanir_scale": str}
+                            "ee_terminal": bool, "ee_noop": float, "ee_known": bool,
+                            "publish_s": float,
+                            "max_states": int, "exact_k": float, "vanir_scale": str,
+                            "exact_stays": bool}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 # nstates: bins per continuous feature for the value table, a number or one per feature
@@ -97,6 +99,7 @@ class UCTCore:
             ee_uncertain=opts.get("ee_uncertain", 0.0),
             ee_terminal=opts.get("ee_terminal", False),
             ee_noop=opts.get("ee_noop", 0.5 if kind == "ee" else 0.0),
+            ee_known=opts.get("ee_known", False),
             vanir_scale=opts.get("vanir_scale", "mean"),
         )
         from services.planner.uct import resolve_nstates
@@ -121,7 +124,8 @@ class UCTCore:
                                   max_depth=opts.get("max_depth", 200), seed=cfg.seed,
                                   exploration=exploration, history=self.history,
                                   nstates=self.nstates, max_states=opts.get("max_states"),
-                                  exact_k=opts.get("exact_k"))
+                                  exact_k=opts.get("exact_k"),
+                                  exact_stays=opts.get("exact_stays", False))
         self._model_version = 0
         self._has_model = False
         self._done_here = 0

@@ -176,6 +176,73 @@ def test_explicit_exploration_is_optimistic_about_untried_pairs_only() -> None:
     assert many.q_values([2]).min() >= 5.0  # x = 2: 10 tries each, fewer than 20
 
 
+def test_explicit_exploration_can_be_kept_to_states_visited_for_real() -> None:
+    from services.planner.uct import Exploration
+
+    # x = 3 was never visited, and right was never taken at x = 1; the forest still
+    # predicts right from x = 2 reaches x = 3, a state only the model has seen.
+    full = _exact_model()
+    model = TexploreModel(SPEC, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    model.add_batch([Transition(s, a, r, s2, t) for s, a, r, s2, t in zip(
+        full._raw["s"], full._raw["a"], full._raw["r"], full._raw["s2"],  # noqa: SLF001
+        full._raw["terminal"], strict=True)  # noqa: SLF001
+        if s[0] != 3 and not (s[0] == 1 and a == 1)])
+    snap = model.snapshot()
+    anywhere = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
+                          exploration=Exploration(ee_visits=1, ee_reward=20.0))
+    known = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
+                       exploration=Exploration(ee_visits=1, ee_reward=20.0, ee_known=True))
+    for p in (anywhere, known):
+        p.set_model(snap, 1)
+        p.plan([2], max_rollouts=3000)
+    # Optimism in the model's x = 3 pulls right from x = 2; kept to real states, it does not.
+    assert anywhere.q_values([2])[1] > 10.0
+    assert known.q_values([2])[1] < 5.0
+    # An untried pair in a visited state stays optimistic ...
+    known.plan([1], max_rollouts=3000)
+    assert known.q_values([1])[1] >= 20.0
+    # ... and so does one in the state the agent stands in, visited or not.
+    # (right there is a self-loop the model believes untried: worth 20 / (1 - gamma)).
+    known.plan([3], max_rollouts=3000)
+    assert known.q_values([3]).max() > 0.5 * 20.0 / (1 - GAMMA)
+
+
+# Three actions: left, right (as in SPEC) and wait, which certainly changes nothing.
+WAIT_SPEC = EnvSpec(name="chain-wait", num_actions=3, features=SPEC.features,
+                    reward_min=0.0, reward_max=2.0, stochastic=True, episodic=True)
+
+
+def test_an_action_certain_to_change_nothing_is_worth_its_reward_plus_gamma_v() -> None:
+    full = _exact_model()
+    model = TexploreModel(WAIT_SPEC, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    data = [Transition(s, a, r, s2, t) for s, a, r, s2, t in zip(
+        full._raw["s"], full._raw["a"], full._raw["r"], full._raw["s2"],  # noqa: SLF001
+        full._raw["terminal"], strict=True)]  # noqa: SLF001
+    data += [Transition(np.array([float(x)]), 2, 0.0, np.array([float(x)]), False)
+             for x in range(4) for _ in range(10)]
+    model.add_batch(data)
+    planner = UCTPlanner(WAIT_SPEC, gamma=GAMMA, max_depth=40, seed=3, exact_stays=True)
+    rollouts_only = UCTPlanner(WAIT_SPEC, gamma=GAMMA, max_depth=40, seed=3)
+    planner.set_model(model.snapshot(), 1)
+    rollouts_only.set_model(model.snapshot(), 1)
+    rollouts_only.plan([1], max_rollouts=2000)
+    q = rollouts_only.q_values([1])  # off by default: waiting's own rollout estimate
+    assert q[2] != pytest.approx(GAMMA * q[:2].max(), rel=1e-12)
+    rng = np.random.default_rng(0)
+    for x in (1, 2):
+        planner.plan([x], max_rollouts=2000)
+        q = planner.q_values([x])
+        # Exactly, not a rollout estimate whose noise could make waiting look best.
+        assert q[2] == pytest.approx(GAMMA * q[:2].max(), rel=1e-12)
+        assert all(choose_action(q, rng) != 2 for _ in range(20))
+    # At x = 3 right is a self-loop earning +1, the best action: 1 / (1 - gamma), and
+    # waiting there is worth gamma times that.
+    planner.plan([3], max_rollouts=2000)
+    q = planner.q_values([3])
+    assert q[1] == pytest.approx(1.0 / (1 - GAMMA), rel=1e-9)
+    assert q[2] == pytest.approx(GAMMA / (1 - GAMMA), rel=1e-9)
+
+
 # A 1-D random walk over 0..999: right goes 1-3 steps up and earns 1, left 1-3 down and earns
 # 0. Rollouts of depth 40 from the middle reach far more states than a bound of 4 x 41 holds.
 WALK = EnvSpec(name="walk", num_actions=2, features=(FeatureSpec(name="x", min=0, max=999),),
