@@ -372,3 +372,14 @@ def test_an_unknown_vanir_scale_is_refused() -> None:
         Exploration(vanir_scale="max")
     with pytest.raises(ValueError, match="planner.options.vanir_scale"):
         parse_options({"vanir_scale": "max"})
+
+
+def test_ee_known_and_exact_stays_reach_the_planner_from_its_options() -> None:
+    from services.planner.uct_core import UCTCore
+    from shared.config import PlannerConfig
+
+    opts = {"exploration": "ee", "ee_known": "true", "exact_stays": True}
+    core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options=opts), budget_rollouts=5)
+    assert core.planner.exploration.ee_known and core.planner.exact_stays
+    core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options={"exploration": "ee"}), 5)
+    assert not core.planner.exploration.ee_known and not core.planner.exact_stays
