@@ -45,6 +45,7 @@ class RunConfig:
     ee_terminal: bool = False  # R-Max style: such a pair ends the rollout
     ee_noop: float = 0.0  # only pairs predicted to leave the state unchanged this likely
     ee_known: bool = False  # only in states visited for real (not ones the forest invents)
+    vanir_known: bool = False  # VANIR's bonuses too
     history: int = 0  # last k actions in the model's input and the planner's state
     nstates: int | list[int] | None = None  # planner bins (None: 10, car bins on carvel)
     m5: str = "auto"  # M5 for continuous features ("auto"), "none" or "all"
@@ -91,7 +92,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
                                                  cfg.ee_visits, cfg.ee_reward, cfg.ee_uncertain,
                                                  cfg.ee_terminal, cfg.ee_noop,
-                                                 cfg.ee_known,
+                                                 cfg.ee_known, cfg.vanir_known,
                                                  cfg.vanir_scale),
                          history=cfg.history, nstates=nstates, max_states=cfg.max_states,
                          exact_k=cfg.exact_k, exact_stays=cfg.exact_stays)
@@ -191,6 +192,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--exact-stays", action="store_true",
                    help="value the actions the model is sure change nothing exactly: "
                         "reward + gamma V(s), not by their rollouts")
+    p.add_argument("--vanir-known", action="store_true",
+                   help="VANIR's bonuses only in states visited for real")
     p.add_argument("--ee-known", action="store_true",
                    help="only in states visited for real, not in ones the forest invents")
     p.add_argument("--gamma", type=float, default=RunConfig.gamma, help="planner discount")
@@ -229,6 +232,7 @@ def main(argv: list[str] | None = None) -> None:
                     novelty=args.novelty, ee_visits=args.ee_visits, ee_reward=args.ee_reward,
                     ee_uncertain=args.ee_uncertain, ee_terminal=args.ee_terminal,
                     ee_noop=args.ee_noop, ee_known=args.ee_known,
+                    vanir_known=args.vanir_known,
                     gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
                     history=args.history, nstates=nstates, m5=args.m5,
                     continuous_reward=args.continuous_reward, max_states=args.max_states,

@@ -267,7 +267,8 @@ class PlannerConfig(Section):
         "max_states (the search table's bound; least recently reached states are dropped), "
         "exact_k (plan with experienced rewards, weight n / (n + k)), vanir_scale (mean: "
         "VANIR's measures averaged over features, the reference's scale; or sum), "
-        "ee_known (explicit exploration only in states visited for real), exact_stays "
+        "ee_known (explicit exploration only in states visited for real), vanir_known (VANIR's "
+        "bonuses too), exact_stays "
         "(the root's certain no-ops valued as reward + gamma V(s), not by rollouts)")
 
     @field_validator("id")

@@ -79,6 +79,8 @@ class Exploration:
     # World's sensors lit in combinations no room has); every such state is "untried", and
     # without this gate its optimism pays the planner to dream instead of act.
     ee_known: bool = False
+    # The same for VANIR's variance and novelty bonuses.
+    vanir_known: bool = False
     # How VANIR's two measures add up over a state's features. "mean" (the reference's,
     # the scale its v = 1, n = 3 were chosen on): the trees' disagreement averaged over the
     # outputs (features, reward, termination) and the novelty distance averaged over the
@@ -247,15 +249,19 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
             r = w * r_sum / n_seen + (1.0 - w) * r
             if episodic:
                 t = w * t_sum / n_seen + (1.0 - w) * t
-    bonus = fparams[3] * dis_total
-    if fparams[4] != 0.0:
-        bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows, highs)
+    known = True  # a state visited for real (checked only when a bonus is kept to those)
+    if fparams[11] != 0.0 or fparams[12] != 0.0:
+        key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
+        i = np.searchsorted(ee[4], key)
+        known = i < ee[4].size and ee[4][i] == key
+    bonus = 0.0
+    if known or fparams[12] == 0.0:
+        bonus = fparams[3] * dis_total
+        if fparams[4] != 0.0:
+            bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows,
+                                               highs)
     if fparams[5] > 0.0 and dis_total >= fparams[7] and p_stay >= fparams[9]:
-        known = True
-        if fparams[11] != 0.0:
-            i = np.searchsorted(ee[4], key)
-            known = i < ee[4].size and ee[4][i] == key
-        if n_seen < fparams[5] and known:
+        if n_seen < fparams[5] and (known or fparams[11] == 0.0):
             if fparams[8] != 0.0:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
                 bonus = fparams[6] / (1.0 - fparams[0]) - r
                 t = 1.0
@@ -439,7 +445,7 @@ class UCTPlanner:
                                   variance, novelty, float(ex.ee_visits), ee_reward,
                                   ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop,
                                   -1.0 if exact_k is None else float(exact_k),
-                                  float(ex.ee_known)])
+                                  float(ex.ee_known), float(ex.vanir_known)])
         # Real visits by planner key: keys, counts, reward sums, termination sums, and the
         # sorted distinct keys of every state visited (any action).
         self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
@@ -500,7 +506,8 @@ class UCTPlanner:
         self._snapshot = snap
         self.model_version = version
         self._arrs = snap.arrays()
-        if self.exploration.ee_visits > 0 or self.exact_k is not None:
+        ex = self.exploration
+        if ex.ee_visits > 0 or self.exact_k is not None or ex.vanir_known:
             keys = visit_keys(snap.visit_states, *self._kp)
             self._ee = (keys, snap.visit_counts, snap.visit_rewards, snap.visit_terms,
                         np.unique(keys))
@@ -531,7 +538,8 @@ class UCTPlanner:
         if max_rollouts is None and deadline_s is None:
             raise ValueError("give max_rollouts, deadline_s or both")
         root = self._root(root_state, history)
-        if self.exploration.ee_known and self.exploration.ee_visits > 0:
+        ex = self.exploration
+        if (ex.ee_known and ex.ee_visits > 0) or ex.vanir_known:
             self._know_root(root)
         total = 0
         while max_rollouts is None or total < max_rollouts:

@@ -21,6 +21,7 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
                             "ee_terminal": bool, "ee_noop": float, "ee_known": bool,
+                            "vanir_known": bool,
                             "publish_s": float,
                             "max_states": int, "exact_k": float, "vanir_scale": str,
                             "exact_stays": bool}
@@ -100,6 +101,7 @@ class UCTCore:
             ee_terminal=opts.get("ee_terminal", False),
             ee_noop=opts.get("ee_noop", 0.5 if kind == "ee" else 0.0),
             ee_known=opts.get("ee_known", False),
+            vanir_known=opts.get("vanir_known", False),
             vanir_scale=opts.get("vanir_scale", "mean"),
         )
         from services.planner.uct import resolve_nstates

@@ -207,6 +207,27 @@ def test_explicit_exploration_can_be_kept_to_states_visited_for_real() -> None:
     assert known.q_values([3]).max() > 0.5 * 20.0 / (1 - GAMMA)
 
 
+def test_vanir_bonuses_can_be_kept_to_states_visited_for_real() -> None:
+    from services.planner.uct import Exploration
+
+    full = _exact_model()
+    model = TexploreModel(SPEC, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    model.add_batch([Transition(s, a, r, s2, t) for s, a, r, s2, t in zip(
+        full._raw["s"], full._raw["a"], full._raw["r"], full._raw["s2"],  # noqa: SLF001
+        full._raw["terminal"], strict=True) if s[0] != 3])  # noqa: SLF001
+    snap = model.snapshot()
+    q = {}
+    for known in (False, True):
+        p = UCTPlanner(SPEC, gamma=GAMMA, max_depth=40, seed=1,
+                       exploration=Exploration(novelty=30.0, vanir_known=known))
+        p.set_model(snap, 1)
+        p.plan([2], max_rollouts=3000)
+        q[known] = p.q_values([2])
+    # x = 3, a third of the range from every visited state, is novel; right from x = 2
+    # leads there in the model only. Kept to real states, the novelty pulls no more.
+    assert q[False][1] > q[True][1] + 10.0
+
+
 # Three actions: left, right (as in SPEC) and wait, which certainly changes nothing.
 WAIT_SPEC = EnvSpec(name="chain-wait", num_actions=3, features=SPEC.features,
                     reward_min=0.0, reward_max=2.0, stochastic=True, episodic=True)
