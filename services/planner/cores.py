@@ -30,8 +30,9 @@ class PlannerCore(Protocol):
         """A new model snapshot (raises ValueError if it is malformed)."""
 
     def step(self, root: np.ndarray | None, root_changed: bool, model_changed: bool,
-             budget_s: float) -> PolicyRows | None:
-        """Plan for up to ``budget_s``; return rows to publish, or None."""
+             budget_s: float, history: tuple[int, ...] = ()) -> PolicyRows | None:
+        """Plan for up to ``budget_s``; return rows to publish, or None. ``history``: the
+        last actions before the root, most recent first (for a model with a history)."""
 
     @property
     def updates(self) -> int:
@@ -81,7 +82,7 @@ class ValueIterationCore:
         return self.q[idx]
 
     def step(self, root: np.ndarray | None, root_changed: bool, model_changed: bool,
-             budget_s: float) -> PolicyRows | None:
+             budget_s: float, history: tuple[int, ...] = ()) -> PolicyRows | None:
         from services.planner.value_iteration import solve
 
         if self._dirty:

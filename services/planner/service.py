@@ -9,6 +9,7 @@ import numpy as np
 import psutil
 
 from services.actor.service import fetch_description
+from services.planner.action_history import ActionHistory
 from services.planner.cores import make_core
 from shared.config import BusConfig, PlannerConfig
 from shared.messages import ModelSnapshot, Observation, Policy
@@ -33,6 +34,8 @@ class PlannerService:
         self.experience_seq = -1
         self._progress = False
         self._root: Observation | None = None
+        self._root_history: tuple[int, ...] = ()  # the actions taken before the root
+        self._history = ActionHistory(0)
         self._root_seen = -1
         self.version = 0
         self.latest: Policy | None = None
@@ -44,6 +47,7 @@ class PlannerService:
             return False
         self.spec = spec
         self.core = make_core(spec, self.cfg, self.budget_rollouts)
+        self._history = ActionHistory(int(getattr(self.core, "history", 0)))
         keys = self.rt.bus.keys
         self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
                                                 drop_when_congested=False)
@@ -76,6 +80,7 @@ class PlannerService:
     def _on_obs(self, obs: Observation) -> None:
         with self._lock:
             if self._root is None or obs.seq >= self._root.seq:
+                self._root_history = self._history.observe(obs)
                 self._root = obs
         self._wake.set()
 
@@ -88,7 +93,7 @@ class PlannerService:
             with self._lock:
                 snap, self._model = self._model, None
                 progress, self._progress = self._progress, False
-                root_obs = self._root
+                root_obs, root_history = self._root, self._root_history
                 experience_seq = self.experience_seq
             model_changed = False
             if snap is not None:
@@ -105,7 +110,8 @@ class PlannerService:
                 root_changed = root_seq != self._root_seen
                 self._root_seen = root_seq
             started = time.perf_counter()
-            rows = self.core.step(root, root_changed, model_changed or progress, self.period_s)
+            rows = self.core.step(root, root_changed, model_changed or progress, self.period_s,
+                                  history=root_history)
             self.rt.metrics.observe("step_ms", (time.perf_counter() - started) * 1e3)
             self.rt.metrics.set("updates", self.core.updates)
             for name, value in self.core.table_stats().items():

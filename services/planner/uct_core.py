@@ -168,7 +168,7 @@ class UCTCore:
         self._has_model = True
 
     def step(self, root: np.ndarray | None, root_changed: bool, model_changed: bool,
-             budget_s: float) -> PolicyRows | None:
+             budget_s: float, history: tuple[int, ...] = ()) -> PolicyRows | None:
         self._has_root = root is not None
         if root is None or not self._has_model:
             return None
@@ -177,13 +177,14 @@ class UCTCore:
         if self.budget is not None:
             if self._done_here >= self.budget:
                 return None
-            done = self.planner.plan(root, max_rollouts=self.budget - self._done_here)
+            done = self.planner.plan(root, max_rollouts=self.budget - self._done_here,
+                                     history=history)
         else:
             deadline = time.perf_counter() + min(budget_s, self.slice_s)
-            done = self.planner.plan(root, deadline_s=deadline)
+            done = self.planner.plan(root, deadline_s=deadline, history=history)
         self._done_here += done
         self._updates += done
-        states, q = root[None, :].copy(), self.planner.q_values(root)[None, :]
+        states, q = root[None, :].copy(), self.planner.q_values(root, history)[None, :]
         if self.budget is not None:
             return PolicyRows(states, q, full=False, complete=False, rollouts=self._done_here)
         if self.neighbours:
