@@ -22,6 +22,19 @@ from pydantic import (
 
 from shared.keys import check_name
 
+_TRUE = frozenset({"true", "1", "yes", "on"})
+_FALSE = frozenset({"false", "0", "no", "off"})
+
+
+def parse_bool(text: str) -> bool:
+    """A boolean option given as text; ValueError for anything but the usual spellings."""
+    t = text.strip().lower()
+    if t in _TRUE:
+        return True
+    if t in _FALSE:
+        return False
+    raise ValueError(f"expected one of {sorted(_TRUE | _FALSE)}")
+
 AgentName = Literal["rmax", "texplore", "qlearning", "sarsa", "dyna"]
 
 

@@ -20,18 +20,7 @@ from services.env.mountaincar import MountainCar
 from services.env.puddleworld import PuddleWorld
 from services.env.taxi import Taxi
 from services.env.tworooms import TwoRooms
-
-_TRUE = frozenset({"true", "1", "yes", "on"})
-_FALSE = frozenset({"false", "0", "no", "off"})
-
-
-def parse_bool(text: str) -> bool:
-    t = text.strip().lower()
-    if t in _TRUE:
-        return True
-    if t in _FALSE:
-        return False
-    raise ValueError(f"expected one of {sorted(_TRUE | _FALSE)}")
+from shared.config import parse_bool
 
 
 def _parse_int(text: str) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from shared.config import LearnerConfig
+from shared.config import LearnerConfig, parse_bool
 from shared.description import EnvSpec
 from shared.transition import Transition
 
@@ -24,10 +24,9 @@ def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
             raise ValueError(f"learner.options.{key}: unknown option for texplore "
                              f"(allowed: {', '.join(sorted(OPTIONS))})")
         kind = OPTIONS[key]
-        if kind is bool and isinstance(value, str):
-            value = value.strip().lower() in {"1", "true", "yes", "on"}
         try:
-            out[key] = kind(value)
+            out[key] = parse_bool(value) if kind is bool and isinstance(value, str) \
+                else kind(value)
         except (TypeError, ValueError):
             raise ValueError(f"learner.options.{key}: {value!r} is not a {kind.__name__}") from None
     if "n_trees" in out and out["n_trees"] < 1:

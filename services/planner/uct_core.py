@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from services.planner.cores import PolicyRows
-from shared.config import PlannerConfig
+from shared.config import PlannerConfig, parse_bool
 from shared.description import EnvSpec
 
 OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": float,
@@ -66,10 +66,10 @@ def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
         if key not in OPTIONS:
             raise ValueError(f"planner.options.{key}: unknown option for uct "
                              f"(allowed: {', '.join(sorted(OPTIONS))})")
-        if OPTIONS[key] is bool and isinstance(value, str):
-            value = value.strip().lower() in {"1", "true", "yes", "on"}
+        kind = OPTIONS[key]
         try:
-            out[key] = OPTIONS[key](value)
+            out[key] = parse_bool(value) if kind is bool and isinstance(value, str) \
+                else kind(value)
         except (TypeError, ValueError):
             raise ValueError(f"planner.options.{key}: {value!r} is not a "
                              f"{OPTIONS[key].__name__}") from None

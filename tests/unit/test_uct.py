@@ -404,3 +404,15 @@ def test_ee_known_and_exact_stays_reach_the_planner_from_its_options() -> None:
     assert core.planner.exploration.ee_known and core.planner.exact_stays
     core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options={"exploration": "ee"}), 5)
     assert not core.planner.exploration.ee_known and not core.planner.exact_stays
+
+
+def test_a_boolean_option_spelled_wrong_is_refused_not_taken_for_false() -> None:
+    from services.learner.texplore_agent import parse_options as learner_options
+    from services.planner.uct_core import parse_options
+
+    assert parse_options({"ee_known": "off", "exact_stays": "Yes"}) == {
+        "ee_known": False, "exact_stays": True}
+    with pytest.raises(ValueError, match="planner.options.ee_known: 'treu' is not a bool"):
+        parse_options({"ee_known": "treu"})
+    with pytest.raises(ValueError, match="learner.options.relative: 'maybe' is not a bool"):
+        learner_options({"relative": "maybe"})
