@@ -240,8 +240,10 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
         t = min(max(t, 0.0), 1.0)
     n_seen = 0  # real experiences of this pair in this (discretised) state
     key = np.int64(0)
-    if fparams[10] >= 0.0 or fparams[5] > 0.0:  # exact_k or explicit exploration
+    keep_to_known = fparams[11] != 0.0 or fparams[12] != 0.0  # ee_known or vanir_known
+    if fparams[10] >= 0.0 or fparams[5] > 0.0 or keep_to_known:
         key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
+    if fparams[10] >= 0.0 or fparams[5] > 0.0:  # exact_k or explicit exploration
         n_seen, r_sum, t_sum = visit_stats_core(key, a, ee[0], visit_start, ee[1], ee[2],
                                                 ee[3])
         if fparams[10] >= 0.0 and n_seen > 0 and not np.isnan(r_sum):
@@ -250,8 +252,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
             if episodic:
                 t = w * t_sum / n_seen + (1.0 - w) * t
     known = True  # a state visited for real (checked only when a bonus is kept to those)
-    if fparams[11] != 0.0 or fparams[12] != 0.0:
-        key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
+    if keep_to_known:
         i = np.searchsorted(ee[4], key)
         known = i < ee[4].size and ee[4][i] == key
     bonus = 0.0

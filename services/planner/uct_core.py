@@ -21,10 +21,8 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "slice_s": float, "history": int, "neighbours": int,
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
                             "ee_terminal": bool, "ee_noop": float, "ee_known": bool,
-                            "vanir_known": bool,
-                            "publish_s": float,
-                            "max_states": int, "exact_k": float, "vanir_scale": str,
-                            "exact_stays": bool}
+                            "vanir_known": bool, "publish_s": float, "max_states": int,
+                            "exact_k": float, "vanir_scale": str, "exact_stays": bool}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 # nstates: bins per continuous feature for the value table, a number or one per feature
