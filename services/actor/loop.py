@@ -108,11 +108,14 @@ class ActorLoop:
             "model_version": answer.model_version if answer and answer.seq == prev.seq else -1,
         }
 
-    def on_policy(self, msg: Policy) -> None:
+    def on_policy(self, msg: Policy, backfill: bool = False) -> None:
+        """A policy message: live, or (``backfill``) a reply to the late joiner's query."""
         # Merging swaps whole dicts or sets single keys (atomic under the GIL), so the
         # tick reads the table without waiting for this; the lock only wakes a waiter.
-        self.table.merge(msg)
+        self.table.merge(msg, backfill)
         self.metrics.inc("policies_received")
+        if backfill:
+            self.metrics.set("stale_policy_replies", self.table.stale_replies)
         with self._cond:
             self._cond.notify_all()
 

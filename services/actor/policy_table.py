@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 
@@ -60,16 +61,31 @@ class Row:
 
 
 class PolicyTable:
-    """Newest row per state. A ``full`` message replaces the table; others merge."""
+    """Newest row per state. A ``full`` message replaces the table; others merge.
+
+    A late joiner asks the planners for their newest messages (``backfill``). The replies
+    travel another path than the live messages, so one can arrive after a newer live
+    message of the same planner; such a stale reply only fills states the table lacks and
+    never replaces newer rows or the whole table. Live messages always merge: a restarted
+    planner counts its versions from 1 again.
+    """
 
     def __init__(self, max_rows: int = 1_000_000) -> None:
         self.rows: dict[bytes, Row] = {}
         self.max_rows = max_rows
         self.newest_version = -1
         self.received_at = 0.0
+        self._newest_live: dict[str, int] = {}  # per planner
+        self.stale_replies = 0
+        self._merging = threading.Lock()  # a backfill and a live message may merge at once
 
-    def merge(self, msg: Policy) -> None:
+    def merge(self, msg: Policy, backfill: bool = False) -> None:
+        with self._merging:
+            self._merge(msg, backfill)
+
+    def _merge(self, msg: Policy, backfill: bool) -> None:
         now = time.monotonic()
+        stale = backfill and msg.version <= self._newest_live.get(msg.planner_id, -1)
         origin = Origin(msg.model_version, msg.version, msg.experience_seq, msg.root_seq,
                         msg.rollouts, msg.complete, now)
         # One conversion per message, not per row: at 100 Hz the planner sends about as
@@ -80,6 +96,14 @@ class PolicyTable:
             q = np.asarray(msg.q, dtype=np.float64)
             states = states + 0.0  # folds -0.0 into 0.0, as state_key does
             fresh = {s.tobytes(): Row(qs, origin) for s, qs in zip(states, q, strict=True)}
+        if stale:
+            self.stale_replies += 1
+            fresh.update(self.rows)  # every row the table holds is newer than the reply's
+            if len(fresh) <= self.max_rows:
+                self.rows = fresh
+            return
+        if not backfill:
+            self._newest_live[msg.planner_id] = msg.version
         if msg.full or len(self.rows) + len(fresh) > self.max_rows:
             self.rows = fresh  # one assignment: a reader sees the old or the new table
         else:

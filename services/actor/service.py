@@ -130,7 +130,7 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
         # A late joiner asks for the newest policies instead of waiting for the next one.
         for policy in rt.bus.get(f"{keys.root}/policy/*", Policy, timeout_s=1.0,
                                  check=policy_check(spec)):
-            loop.on_policy(policy)
+            loop.on_policy(policy, backfill=True)
         if not loop.wait_for_first_policy() and not rt.stop.is_set():
             rt.log.warning("no policy after %.0f s; starting with fallback actions",
                            cfg.wait_for_policy_s)

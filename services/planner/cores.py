@@ -45,10 +45,15 @@ class PlannerCore(Protocol):
 class ValueIterationCore:
     """R-Max's planner: solve the tabular model; unknown pairs are worth qmax."""
 
-    def __init__(self, spec: EnvSpec, cfg: PlannerConfig) -> None:
+    def __init__(self, spec: EnvSpec, cfg: PlannerConfig, budgeted: bool = False) -> None:
         from shared.snapshots.tabular import TabularModel
 
         self.spec = spec
+        # A budgeted actor acts on a row only once it is planned on the newest experience.
+        self.budgeted = budgeted
+        # The learner's progress was announced with a single root row, so the last full
+        # table's rows no longer say they are current.
+        self._table_behind = False
         self.gamma = cfg.gamma
         self.tol = cfg.tolerance
         self.qmax = spec.qmax(cfg.gamma)
@@ -96,12 +101,19 @@ class ValueIterationCore:
             if root is not None and self.model.index_of(root) is None:
                 states = np.vstack([states, root[None, :]])
                 q = np.vstack([q, self._root_row(root)[None, :]])
+            self._table_behind = False
             return PolicyRows(states.copy(), q.copy(), full=True, complete=True, rollouts=1)
         # A new root the model knows already has its row in the last full table; only an
         # unknown one needs a row of its own (at 100 Hz, one message per step otherwise).
-        # Learner progress does need one: it tells a budgeted actor the values are current.
-        if root is not None and (model_changed or (
-                root_changed and self.model.index_of(root) is None)):
+        # Learner progress does need one: it tells a budgeted actor the values are current,
+        # and so does a new root once that progress reached only an earlier root (the
+        # progress can overtake the observation that made the experience).
+        if model_changed:
+            self._table_behind = True
+        if root is None:
+            return None
+        if model_changed or (root_changed and (
+                self.model.index_of(root) is None or (self.budgeted and self._table_behind))):
             return PolicyRows(root[None, :].copy(), self._root_row(root)[None, :].copy(),
                               full=False, complete=True, rollouts=1)
         return None
@@ -110,7 +122,7 @@ class ValueIterationCore:
 def make_core(spec: EnvSpec, cfg: PlannerConfig,
               budget_rollouts: int | None = None) -> PlannerCore:
     if cfg.algorithm == "value_iteration":
-        return ValueIterationCore(spec, cfg)
+        return ValueIterationCore(spec, cfg, budgeted=budget_rollouts is not None)
     if cfg.algorithm == "uct":
         from services.planner.uct_core import UCTCore
 

@@ -125,11 +125,13 @@ class PlannerService:
                 root_seq=root_seq, rollouts=rows.rollouts, complete=rows.complete,
                 full=rows.full, states=rows.states, q=rows.q, t=time.time(),
             )
-            self.policy_pub.put(msg)
+            # Kept for late joiners before it goes out, so no query is answered with less
+            # than what was already sent.
             if rows.full:
                 self.latest, self.latest_rows = msg, None
             else:
                 self.latest_rows = msg
+            self.policy_pub.put(msg)
             self.rt.metrics.inc("policies_published")
             if not first_policy_logged:
                 first_policy_logged = True

@@ -68,3 +68,24 @@ def test_value_iteration_sends_a_root_row_only_for_a_state_it_does_not_know() ->
     row = core.step(unknown, True, False, 0.01)
     assert row is not None and not row.full and (row.states == unknown).all()
     assert np.all(row.q == core.qmax)
+
+
+def test_value_iteration_budgeted_resends_a_known_root_after_progress() -> None:
+    """Budgeted: the learner's progress can reach the planner before the observation that
+    made the experience; the row then announcing it is the old root's, so the new root,
+    though the full table has it, needs a row saying it is current."""
+    model = RMaxModel(SPEC, known_count=1)
+    s, s2 = np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 1.0])
+    for a in range(6):
+        model.add(Transition(s, a, -1.0, s2, False))
+    for budgeted, resent in ((True, True), (False, False)):
+        core = ValueIterationCore(SPEC, PlannerConfig(algorithm="value_iteration"),
+                                  budgeted=budgeted)
+        core.load_model(model.snapshot().to_dict())
+        assert core.step(s, True, True, 0.01).full
+        assert core.step(s2, True, False, 0.01) is None  # known, table current
+        assert core.step(s2, False, True, 0.01) is not None  # progress on the old root
+        row = core.step(s, True, False, 0.01)  # the new root arrives late
+        assert (row is not None) == resent
+        if resent:
+            assert (row.states == s).all() and not row.full

@@ -63,3 +63,36 @@ def test_a_table_over_its_cap_starts_again_from_the_message() -> None:
     table.merge(policy([[0], [1], [2]], [[0, 0]] * 3))
     table.merge(policy([[3], [4]], [[1, 1]] * 2, version=2))
     assert sorted(np.frombuffer(k)[0] for k in table.rows) == [3.0, 4.0]
+
+
+def test_a_late_reply_never_wipes_newer_live_rows() -> None:
+    """The late joiner's query for the newest policies is answered on another path than
+    the live messages: an older, empty full table arriving after a newer live row must
+    not leave the actor with nothing to act on."""
+    table = PolicyTable()
+    table.merge(policy([[1, 2]], [[0, 5]], version=2))  # live: the root's row
+    empty = Policy(run="r", planner_id="p", version=1, full=True, states=np.zeros((0, 2)),
+                   q=np.zeros((0, 2)))
+    table.merge(empty, backfill=True)  # the reply, late
+    row = table.lookup([1, 2])
+    assert row is not None and row.policy_version == 2
+    assert table.stale_replies == 1 and table.newest_version == 2
+    # A stale reply still fills states the table lacks, and never overwrites a row.
+    table.merge(policy([[1, 2], [3, 4]], [[9, 9], [7, 7]], version=2), backfill=True)
+    assert table.lookup([1, 2]).q.tolist() == [0, 5]
+    assert table.lookup([3, 4]).q.tolist() == [7, 7]
+
+
+def test_a_reply_newer_than_anything_live_merges_as_usual() -> None:
+    table = PolicyTable()
+    table.merge(policy([[1, 2]], [[0, 5]], version=1))
+    table.merge(policy([[3, 4]], [[1, 1]], version=4, full=True), backfill=True)
+    assert table.lookup([1, 2]) is None and table.lookup([3, 4]) is not None
+    assert table.stale_replies == 0
+
+
+def test_a_restarted_planner_counting_from_one_is_heard() -> None:
+    table = PolicyTable()
+    table.merge(policy([[1, 2]], [[0, 5]], version=900))
+    table.merge(policy([[1, 2]], [[8, 8]], version=1))  # live, after a planner restart
+    assert table.lookup([1, 2]).q.tolist() == [8, 8]
