@@ -55,6 +55,7 @@ class RunConfig:
     max_states: int | None = None  # the planner's table bound (None: its memory budget)
     exact_k: float | None = None  # experienced reward/termination over the forest's (None: off)
     exact_stays: bool = False  # the root's certain no-ops valued exactly, not by rollouts
+    coupled: bool = False  # a rollout step's features sampled with one shared draw
     vanir_scale: str = "mean"  # VANIR's measures averaged over features ("mean") or summed
 
 
@@ -95,7 +96,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                                                  cfg.ee_known, cfg.vanir_known,
                                                  cfg.vanir_scale),
                          history=cfg.history, nstates=nstates, max_states=cfg.max_states,
-                         exact_k=cfg.exact_k, exact_stays=cfg.exact_stays)
+                         exact_k=cfg.exact_k, exact_stays=cfg.exact_stays,
+                         coupled=cfg.coupled)
     recent: list[int] = []  # the last k actions, most recent first
     rng = np.random.default_rng(seed + 7919)
     for t in env.hints():
@@ -189,6 +191,9 @@ def main(argv: list[str] | None = None) -> None:
                    help="R-Max style: an unknown pair ends the rollout")
     p.add_argument("--ee-noop", type=float, default=0.0,
                    help="only pairs the model predicts leave the state unchanged this likely")
+    p.add_argument("--coupled", action="store_true",
+                   help="sample a rollout step's features with one shared draw, likeliest "
+                        "outcomes together (marginals unchanged)")
     p.add_argument("--exact-stays", action="store_true",
                    help="value the actions the model is sure change nothing exactly: "
                         "reward + gamma V(s), not by their rollouts")
@@ -236,7 +241,7 @@ def main(argv: list[str] | None = None) -> None:
                     gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
                     history=args.history, nstates=nstates, m5=args.m5,
                     continuous_reward=args.continuous_reward, max_states=args.max_states,
-                    exact_k=args.exact_k, exact_stays=args.exact_stays,
+                    exact_k=args.exact_k, exact_stays=args.exact_stays, coupled=args.coupled,
                     vanir_scale=args.vanir_scale,
                     leaf_shrink=args.leaf_shrink)
     results = []

@@ -282,7 +282,9 @@ class PlannerConfig(Section):
         "VANIR's measures averaged over features, the reference's scale; or sum), "
         "ee_known (explicit exploration only in states visited for real), vanir_known (VANIR's "
         "bonuses too), exact_stays "
-        "(the root's certain no-ops valued as reward + gamma V(s), not by rollouts)")
+        "(the root's certain no-ops valued as reward + gamma V(s), not by rollouts), coupled "
+        "(a rollout step's features sampled with one shared draw, likeliest outcomes "
+        "together)")
 
     @field_validator("id")
     @classmethod

@@ -185,6 +185,21 @@ def _ucb(sid, q, nsa, ns, bonus_scale):
 
 
 @nb.njit(cache=True)
+def _most_likely_first(values, probs, n):
+    """Order the first ``n`` outcomes by probability, highest first (ties keep their
+    order), so that one uniform draw picks every feature's likeliest outcomes together."""
+    for i in range(1, n):
+        v, p = values[i], probs[i]
+        j = i - 1
+        while j >= 0 and probs[j] < p:
+            values[j + 1] = values[j]
+            probs[j + 1] = probs[j]
+            j -= 1
+        values[j + 1] = v
+        probs[j + 1] = p
+
+
+@nb.njit(cache=True)
 def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start, lows, highs,
           fparams, iparams, counters, x, buf_v, buf_p, kp, ee):
     """Cache the model's prediction for (state ``sid``, action ``a``)."""
@@ -213,6 +228,8 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
             acc = 0.0
             same = 0.0 if relative else sv[f]
             p_f = 0.0
+            if fparams[13] != 0.0:
+                _most_likely_first(buf_v, buf_p, n)
             for q in range(n):
                 pool_v[off + q] = buf_v[q]
                 acc += buf_p[q]
@@ -326,10 +343,13 @@ def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cach
                 terminal = True
                 break
             inside = True
+            coupled = fparams[13] != 0.0
+            u = np.random.random()  # coupled: this one draw serves every feature
             for f in range(dim):
                 off = c_off[sid, a, f]
                 n = c_len[sid, a, f]
-                u = np.random.random()
+                if f > 0 and not coupled:
+                    u = np.random.random()
                 k = 0
                 while k < n - 1 and u >= pool_c[off + k]:
                     k += 1
@@ -381,6 +401,7 @@ class UCTPlanner:
         max_states: int | None = None,
         exact_k: float | None = None,
         exact_stays: bool = False,
+        coupled: bool = False,
     ) -> None:
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
@@ -401,6 +422,11 @@ class UCTPlanner:
         self.exact_k = exact_k
         # Value the root's certain no-ops exactly (see q_values) instead of by rollouts.
         self.exact_stays = bool(exact_stays)
+        # Sample a rollout step's features with one shared uniform draw, each feature's
+        # outcomes ordered likeliest first: the features' marginals stay the forests', but
+        # their likely outcomes come together (a move that succeeds moves every feature it
+        # changes), where independent draws combine outcomes no real state has.
+        self.coupled = bool(coupled)
         self.evicted_states = 0  # states dropped from the full table, in all
         self.spec = spec
         self.gamma, self.lam, self.max_depth = gamma, lam, max_depth
@@ -446,7 +472,8 @@ class UCTPlanner:
                                   variance, novelty, float(ex.ee_visits), ee_reward,
                                   ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop,
                                   -1.0 if exact_k is None else float(exact_k),
-                                  float(ex.ee_known), float(ex.vanir_known)])
+                                  float(ex.ee_known), float(ex.vanir_known),
+                                  float(coupled)])
         # Real visits by planner key: keys, counts, reward sums, termination sums, and the
         # sorted distinct keys of every state visited (any action).
         self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0),

@@ -22,7 +22,8 @@ OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": fl
                             "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
                             "ee_terminal": bool, "ee_noop": float, "ee_known": bool,
                             "vanir_known": bool, "publish_s": float, "max_states": int,
-                            "exact_k": float, "vanir_scale": str, "exact_stays": bool}
+                            "exact_k": float, "vanir_scale": str, "exact_stays": bool,
+                            "coupled": bool}
 # "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
 EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
 # nstates: bins per continuous feature for the value table, a number or one per feature
@@ -125,7 +126,8 @@ class UCTCore:
                                   exploration=exploration, history=self.history,
                                   nstates=self.nstates, max_states=opts.get("max_states"),
                                   exact_k=opts.get("exact_k"),
-                                  exact_stays=opts.get("exact_stays", False))
+                                  exact_stays=opts.get("exact_stays", False),
+                                  coupled=opts.get("coupled", False))
         self._model_version = 0
         self._has_model = False
         self._done_here = 0

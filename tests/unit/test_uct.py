@@ -399,11 +399,13 @@ def test_ee_known_and_exact_stays_reach_the_planner_from_its_options() -> None:
     from services.planner.uct_core import UCTCore
     from shared.config import PlannerConfig
 
-    opts = {"exploration": "ee", "ee_known": "true", "exact_stays": True}
+    opts = {"exploration": "ee", "ee_known": "true", "exact_stays": True, "coupled": "yes"}
     core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options=opts), budget_rollouts=5)
     assert core.planner.exploration.ee_known and core.planner.exact_stays
+    assert core.planner.coupled
     core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options={"exploration": "ee"}), 5)
     assert not core.planner.exploration.ee_known and not core.planner.exact_stays
+    assert not core.planner.coupled
 
 
 def test_a_boolean_option_spelled_wrong_is_refused_not_taken_for_false() -> None:
@@ -416,3 +418,25 @@ def test_a_boolean_option_spelled_wrong_is_refused_not_taken_for_false() -> None
         parse_options({"ee_known": "treu"})
     with pytest.raises(ValueError, match="learner.options.relative: 'maybe' is not a bool"):
         learner_options({"relative": "maybe"})
+
+
+DIAG = EnvSpec(name="diagonal", num_actions=1,
+               features=(FeatureSpec(name="x", min=0, max=5), FeatureSpec(name="y", min=0, max=5)),
+               reward_min=-1.0, reward_max=0.0, stochastic=True, episodic=False)
+
+
+@pytest.mark.parametrize("coupled", [False, True])
+def test_coupled_sampling_keeps_features_that_move_together_together(coupled: bool) -> None:
+    """One action moves x and y up by one together with 0.8, else neither moves. Each
+    feature's forest alone says +1 with 0.8; drawn independently, rollouts also reach the
+    half-moved (1, 0) and (0, 1) no real step makes; one shared draw never does."""
+    model = TexploreModel(DIAG, n_trees=1, skip_prob=0.0, bag_prob=1.0, seed=0)
+    s = np.array([0.0, 0.0])
+    data = [Transition(s, 0, -1.0, s + 1, False)] * 8 + [Transition(s, 0, -1.0, s, False)] * 2
+    model.add_batch(data)
+    planner = UCTPlanner(DIAG, gamma=0.9, max_depth=1, seed=3, coupled=coupled)
+    planner.set_model(model, 1)
+    planner.plan(s, max_rollouts=300)
+    reached = {tuple(v) for v in planner._states[:planner.num_states, :2].tolist()}
+    assert {(0.0, 0.0), (1.0, 1.0)} <= reached
+    assert ({(1.0, 0.0), (0.0, 1.0)} & reached == set()) == coupled
