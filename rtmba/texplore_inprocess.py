@@ -115,7 +115,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
         out.plan_seconds += time.perf_counter() - t0
         s2, r, terminated, _, _ = env.step(a)
         t0 = time.perf_counter()
-        model.add_batch([Transition(s, a, float(r), s2, bool(terminated))])
+        cut = not terminated and ep_steps + 1 >= cfg.max_steps_per_episode
+        model.add_batch([Transition(s, a, float(r), s2, bool(terminated), cut)])
         if cfg.history:
             recent = [a, *recent][: cfg.history]
         planner.set_model(model.snapshot(), model.version)

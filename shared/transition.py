@@ -13,3 +13,4 @@ class Transition(NamedTuple):
     r: float
     s2: np.ndarray
     terminal: bool  # a true end of the task; a step-cap truncation is never terminal
+    truncated: bool = False  # the episode was cut here (step cap): it ends, but not the task

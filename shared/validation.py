@@ -92,6 +92,7 @@ def transitions_to_experiences(seeds: Sequence[Transition], run: str,
 def experience_to_transition(e: Experience | dict[str, Any]) -> Transition:
     if isinstance(e, dict):
         return Transition(np.asarray(e["s"], dtype=np.float64), int(e["a"]), float(e["r"]),
-                          np.asarray(e["s2"], dtype=np.float64), bool(e["terminal"]))
+                          np.asarray(e["s2"], dtype=np.float64), bool(e["terminal"]),
+                          bool(e.get("truncated", False)))
     return Transition(np.asarray(e.s, dtype=np.float64), e.a, e.r,
-                      np.asarray(e.s2, dtype=np.float64), e.terminal)
+                      np.asarray(e.s2, dtype=np.float64), e.terminal, e.truncated)

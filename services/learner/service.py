@@ -211,6 +211,7 @@ class LearnerService:
             self.checkpoint.append({
                 "seq": self.checkpoint.next_seq, "actor_id": actor, "aseq": aseq,
                 "s": exp.s, "a": exp.a, "r": exp.r, "s2": exp.s2, "terminal": exp.terminal,
+                "truncated": exp.truncated,
             })
         started = time.perf_counter()
         end_episode = getattr(self.agent, "end_episode", None)

@@ -115,13 +115,26 @@ def _two_rooms_delay2_model(history: int) -> tuple:
     for _ in range(1500):
         a = int(rng.integers(env.spec.num_actions))
         s2, r, term, trunc, _ = env.step(a)
-        model.add(Transition(s=s, a=a, r=r, s2=s2, terminal=term))
-        assert model._recent == ([] if term else [a, *recent][:history])  # noqa: SLF001
-        recent = [] if term else [a, *recent][:history]
+        model.add(Transition(s=s, a=a, r=r, s2=s2, terminal=term, truncated=trunc))
+        ended = term or trunc
+        assert model._recent == ([] if ended else [a, *recent][:history])  # noqa: SLF001
+        recent = [] if ended else [a, *recent][:history]
         s = s2
         if term or trunc:
             s, _ = env.reset()
     return env, model
+
+
+def test_an_episode_cut_by_the_step_cap_leaves_the_next_one_no_history() -> None:
+    """As the env and the planner do: the first experience of every episode, after a
+    terminal step or a step-cap cut alike, has no earlier actions."""
+    env = make_env("tworooms", {"delay": "2"}, 0)
+    model = TexploreModel(env.spec, history=2, seed=0)
+    s = np.array(env.reset(seed=0)[0])
+    model.add(Transition(s, 1, -1.0, s, False))
+    model.add(Transition(s, 2, -1.0, s, False, truncated=True))  # the cap cut the episode
+    model.add(Transition(s, 3, -1.0, s, False))  # the next episode's first step
+    assert [list(h) for h in model._raw["h"]] == [[-1, -1], [1, -1], [-1, -1]]  # noqa: SLF001
 
 
 def test_history_two_rooms_delay2() -> None:

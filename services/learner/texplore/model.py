@@ -168,8 +168,9 @@ class TexploreModel:
     def add_batch(self, transitions: list[Transition], histories: list[Any] | None = None) -> None:
         """Absorb every transition that arrived since the last update, in order.
 
-        With ``history`` k > 0 the model tracks the last k actions itself (reset after a
-        terminal step) unless ``histories`` gives each transition's k previous actions.
+        With ``history`` k > 0 the model tracks the last k actions itself (reset after an
+        episode's last step, terminal or cut by the step cap) unless ``histories`` gives
+        each transition's k previous actions.
         """
         for j, t in enumerate(transitions):
             hist = None if histories is None else histories[j]
@@ -201,7 +202,8 @@ class TexploreModel:
             self._raw[k].append(v)
         self._count_visit(a, s, float(t.r), bool(t.terminal))
         if self.history:
-            self._recent = [] if t.terminal else [a, *self._recent][: self.history]
+            ended = t.terminal or t.truncated  # the next episode starts with no history
+            self._recent = [] if ended else [a, *self._recent][: self.history]
         self.version += 1
 
     def _count_visit(self, a: int, s: np.ndarray, r: float, terminal: bool) -> None:
