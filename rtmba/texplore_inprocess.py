@@ -101,7 +101,7 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     recent: list[int] = []  # the last k actions, most recent first
     rng = np.random.default_rng(seed + 7919)
     for t in env.hints():
-        model.add(t)
+        model.add(t._replace(truncated=True))  # a hint stands alone: no history around it
     planner.set_model(model.snapshot(), model.version)
     out = RunResult(seed)
     t_start = time.perf_counter()

@@ -90,9 +90,11 @@ def transitions_to_experiences(seeds: Sequence[Transition], run: str,
 
 
 def experience_to_transition(e: Experience | dict[str, Any]) -> Transition:
+    """A seed experience stands alone, a one-step episode: no actions before or after it
+    (``truncated``), so a model with an action history never chains seeds together."""
     if isinstance(e, dict):
+        alone = bool(e.get("truncated", False)) or e.get("actor_id") == "seeds"
         return Transition(np.asarray(e["s"], dtype=np.float64), int(e["a"]), float(e["r"]),
-                          np.asarray(e["s2"], dtype=np.float64), bool(e["terminal"]),
-                          bool(e.get("truncated", False)))
+                          np.asarray(e["s2"], dtype=np.float64), bool(e["terminal"]), alone)
     return Transition(np.asarray(e.s, dtype=np.float64), e.a, e.r,
-                      np.asarray(e.s2, dtype=np.float64), e.terminal, e.truncated)
+                      np.asarray(e.s2, dtype=np.float64), e.terminal, e.truncated or e.seed)

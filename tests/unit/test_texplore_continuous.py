@@ -137,6 +137,24 @@ def test_an_episode_cut_by_the_step_cap_leaves_the_next_one_no_history() -> None
     assert [list(h) for h in model._raw["h"]] == [[-1, -1], [1, -1], [-1, -1]]  # noqa: SLF001
 
 
+def test_seed_experiences_stand_alone_in_a_model_with_history() -> None:
+    """Seeds are unrelated one-step episodes: none lends its action to the next one's
+    history, whether learned live or replayed from the learner's checkpoint."""
+    from shared.validation import experience_to_transition, transitions_to_experiences
+
+    env = make_env("tworooms", {"delay": "2"}, 0)
+    s = np.array(env.reset(seed=0)[0])
+    seeds = transitions_to_experiences([Transition(s, a, -1.0, s, False) for a in (1, 2, 3)],
+                                       "r", "seeds")
+    live = [experience_to_transition(e) for e in seeds]
+    replayed = [experience_to_transition({**e.model_dump(), "actor_id": "seeds"})
+                for e in seeds]
+    for transitions in (live, replayed):
+        model = TexploreModel(env.spec, history=2, seed=0)
+        model.add_batch(transitions)
+        assert [list(h) for h in model._raw["h"]] == [[-1, -1]] * 3  # noqa: SLF001
+
+
 def test_history_two_rooms_delay2() -> None:
     env, model = _two_rooms_delay2_model(2)
     na = env.spec.num_actions
