@@ -298,6 +298,7 @@ def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cach
     """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done).
     Status 1: the state table, 2: the prediction pool needs to grow first."""
     gamma, lam, bonus_scale = fparams[0], fparams[1], fparams[2]
+    coupled = fparams[13] != 0.0  # one draw for all of a step's features
     max_depth, dim, n_act, n_hist, relative, episodic, need = (
         iparams[0], iparams[1], iparams[2], iparams[3], iparams[4], iparams[5], iparams[6])
     c_ver, c_r, c_t, c_b, c_off, c_len = cache
@@ -343,7 +344,6 @@ def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cach
                 terminal = True
                 break
             inside = True
-            coupled = fparams[13] != 0.0
             u = np.random.random()  # coupled: this one draw serves every feature
             for f in range(dim):
                 off = c_off[sid, a, f]
