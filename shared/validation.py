@@ -78,6 +78,10 @@ def policy_check(spec: EnvSpec) -> Callable[[Policy], str | None]:
     return check
 
 
+# The learner's checkpoint names seed experiences by this source in place of an actor id.
+SEED_SOURCE = "seeds"
+
+
 def transitions_to_experiences(seeds: Sequence[Transition], run: str,
                                source: str) -> list[Experience]:
     return [
@@ -93,7 +97,7 @@ def experience_to_transition(e: Experience | dict[str, Any]) -> Transition:
     """A seed experience stands alone, a one-step episode: no actions before or after it
     (``truncated``), so a model with an action history never chains seeds together."""
     if isinstance(e, dict):
-        alone = bool(e.get("truncated", False)) or e.get("actor_id") == "seeds"
+        alone = bool(e.get("truncated", False)) or e.get("actor_id") == SEED_SOURCE
         return Transition(np.asarray(e["s"], dtype=np.float64), int(e["a"]), float(e["r"]),
                           np.asarray(e["s2"], dtype=np.float64), bool(e["terminal"]), alone)
     return Transition(np.asarray(e.s, dtype=np.float64), e.a, e.r,

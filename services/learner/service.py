@@ -26,6 +26,7 @@ from shared.messages import Experience, ExperienceBatch, ModelSnapshot, Observat
 from shared.service import ServiceRuntime
 from shared.transition import Transition
 from shared.validation import (
+    SEED_SOURCE,
     experience_batch_check,
     experience_check,
     experience_to_transition,
@@ -133,7 +134,7 @@ class LearnerService:
                                         limit=self.checkpoint.next_seq)
         batch = []
         for r in records:
-            if r["actor_id"] != "seeds":
+            if r["actor_id"] != SEED_SOURCE:
                 self.contiguous[r["actor_id"]] = max(self.contiguous[r["actor_id"]], r["aseq"])
             batch.append(experience_to_transition(r))
         self.agent.absorb(batch)
@@ -151,7 +152,7 @@ class LearnerService:
         if seeds:
             check = experience_check(self.spec)
             good = [e for e in seeds if check(e) is None]
-            self._learn([(e, "seeds", i) for i, e in enumerate(good)])
+            self._learn([(e, SEED_SOURCE, i) for i, e in enumerate(good)])
             self.rt.metrics.inc("seed_experiences", len(good))
             self.rt.log.info("trained on %d seed experiences", len(good))
 
