@@ -401,8 +401,19 @@ def resume_from_args(args: argparse.Namespace) -> int:
     return supervisor.run()
 
 
+def planner_algorithm(base: Config, agent: str) -> str:
+    """The agent's planner, unless the file chose one TEXPLORE can also use (value iteration
+    on its forest over a discrete state space, instead of UCT)."""
+    from rtmba.cli import AGENT_PLANNERS
+
+    chosen = "algorithm" in base.planner.model_fields_set
+    if agent == "texplore" and chosen:
+        return base.planner.algorithm
+    return AGENT_PLANNERS[agent] or base.planner.algorithm
+
+
 def run_from_args(args: argparse.Namespace) -> int:
-    from rtmba.cli import AGENT_EXPLORATION, AGENT_PLANNERS, user_env_options
+    from rtmba.cli import AGENT_EXPLORATION, user_env_options
     from services.env.registry import make_env
 
     if getattr(args, "resume", None):
@@ -418,7 +429,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     o: dict[str, Any] = {
         "run.name": name, "run.dir": str(run_dir.resolve()), "run.agent": agent,
         "env.name": env_name, "learner.agent": agent,
-        "planner.algorithm": AGENT_PLANNERS[agent] or base.planner.algorithm,
+        "planner.algorithm": planner_algorithm(base, agent),
         "actor.exploration": args.exploration or (
             AGENT_EXPLORATION[agent] if base.actor.exploration == "greedy" else None),
         "run.episodes": args.episodes, "env.episodes": args.episodes or base.run.episodes,
@@ -454,6 +465,15 @@ def run_from_args(args: argparse.Namespace) -> int:
         from services.env.sdk import read_seeds
 
         read_seeds(config.env.seeds_file, env.spec)
+    if agent == "texplore" and config.planner.algorithm == "value_iteration":
+        from services.planner.cores import parse_vi_options
+        from services.planner.forest_table import check_tabulable
+
+        try:
+            parse_vi_options(config.planner.options)
+            check_tabulable(env.spec, int(config.learner.options.get("history", 0)))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     close = getattr(env, "close", None)
     if callable(close):
         close()

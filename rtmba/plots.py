@@ -113,12 +113,16 @@ def run_variant(env: str, conf: dict) -> str:
 
 def run_mode(conf: dict) -> str:
     """How a run planned, from its config: ``K <n>`` budgeted, ``<rate> Hz`` real time,
-    "" if its config does not say."""
+    "" if its config does not say; TEXPLORE planning by value iteration is ``VI``
+    (budgeted, one solve per action) or ``<rate> Hz, VI``."""
     actor = conf.get("actor", {})
+    # TEXPLORE solving its forest by value iteration is another planner than its UCT.
+    solved = (conf.get("run", {}).get("agent") == "texplore"
+              and conf.get("planner", {}).get("algorithm") == "value_iteration")
     if actor.get("rollouts"):
-        return f"K {int(actor['rollouts'])}"
+        return "VI" if solved else f"K {int(actor['rollouts'])}"
     if actor.get("rate_hz"):
-        return f"{float(actor['rate_hz']):g} Hz"
+        return f"{float(actor['rate_hz']):g} Hz" + (", VI" if solved else "")
     return ""
 
 

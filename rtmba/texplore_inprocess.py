@@ -57,6 +57,7 @@ class RunConfig:
     exact_stays: bool = False  # the root's certain no-ops valued exactly, not by rollouts
     coupled: bool = False  # a rollout step's features sampled with one shared draw
     vanir_scale: str = "mean"  # VANIR's measures averaged over features ("mean") or summed
+    planner: str = "uct"  # or "value_iteration": the forest's expected model solved exactly
 
 
 @dataclass
@@ -98,11 +99,29 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                          history=cfg.history, nstates=nstates, max_states=cfg.max_states,
                          exact_k=cfg.exact_k, exact_stays=cfg.exact_stays,
                          coupled=cfg.coupled)
+    solver = None
+    if cfg.planner == "value_iteration":
+        from services.planner.cores import ValueIterationCore
+        from shared.config import PlannerConfig
+
+        options: dict = {"exploration": "ee" if cfg.ee_visits else "greedy",
+                         "ee_visits": cfg.ee_visits, "ee_noop": cfg.ee_noop}
+        if cfg.ee_reward is not None:
+            options["ee_reward"] = cfg.ee_reward
+        if cfg.exact_k is not None:
+            options["exact_k"] = cfg.exact_k
+        solver = ValueIterationCore(spec, PlannerConfig(algorithm="value_iteration",
+                                                        gamma=cfg.gamma, options=options),
+                                    budgeted=True)
+    elif cfg.planner != "uct":
+        raise ValueError(f"planner must be uct or value_iteration, got {cfg.planner!r}")
     recent: list[int] = []  # the last k actions, most recent first
     rng = np.random.default_rng(seed + 7919)
     for t in env.hints():
         model.add(t._replace(truncated=True))  # a hint stands alone: no history around it
     planner.set_model(model.snapshot(), model.version)
+    if solver is not None:
+        solver.load_model(model.snapshot().to_dict())
     out = RunResult(seed)
     t_start = time.perf_counter()
     s, _ = env.reset(seed=seed)
@@ -110,8 +129,12 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
     ep_return, ep_steps = 0.0, 0
     for _ in range(cfg.steps):
         t0 = time.perf_counter()
-        planner.plan(s, max_rollouts=cfg.rollouts, history=recent)
-        a = choose_action(planner.q_values(s, recent), rng, cfg.epsilon)
+        if solver is not None:
+            solver.step(s, True, True, 1.0)
+            a = choose_action(solver.q_values(s), rng, cfg.epsilon)
+        else:
+            planner.plan(s, max_rollouts=cfg.rollouts, history=recent)
+            a = choose_action(planner.q_values(s, recent), rng, cfg.epsilon)
         out.plan_seconds += time.perf_counter() - t0
         s2, r, terminated, _, _ = env.step(a)
         t0 = time.perf_counter()
@@ -119,7 +142,10 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
         model.add_batch([Transition(s, a, float(r), s2, bool(terminated), cut)])
         if cfg.history:
             recent = [a, *recent][: cfg.history]
-        planner.set_model(model.snapshot(), model.version)
+        if solver is not None:
+            solver.load_model(model.snapshot().to_dict())
+        else:
+            planner.set_model(model.snapshot(), model.version)
         out.learn_seconds += time.perf_counter() - t0
         out.rewards.append(float(r))
         ep_return += r
@@ -162,6 +188,7 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
     (path / "config.toml").write_text(
         f'[run]\nagent = "texplore"\nseed = {res.seed}\n\n[env]\nname = "{env_name}"\n'
         + (f"\n[env.options]\n{opts}" if opts else "") + history
+        + (f'\n[planner]\nalgorithm = "{cfg.planner}"\n' if cfg.planner != "uct" else "")
         + f"\n[actor]\nrollouts = {cfg.rollouts}\n")
     (path / "result.json").write_text(json.dumps(
         {"config": asdict(cfg), "seed": res.seed, "cumulative": res.cumulative,
@@ -226,6 +253,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--vanir-scale", default="mean", choices=("mean", "sum"),
                    help="VANIR's disagreement and novelty averaged over the features (the "
                         "reference's scale) or summed")
+    p.add_argument("--planner", default="uct", choices=("uct", "value_iteration"),
+                   help="UCT rollouts, or value iteration on the forest's expected model "
+                        "over the discrete states it reaches (K, VANIR and epsilon are UCT's; "
+                        "the ee flags and --exact-k apply to both)")
     p.add_argument("--leaf-shrink", type=float, default=0.0,
                    help="C4.5 leaves' distributions shrunk towards their parents' with this "
                         "weight (0: the reference's raw leaf counts)")
@@ -243,7 +274,7 @@ def main(argv: list[str] | None = None) -> None:
                     history=args.history, nstates=nstates, m5=args.m5,
                     continuous_reward=args.continuous_reward, max_states=args.max_states,
                     exact_k=args.exact_k, exact_stays=args.exact_stays, coupled=args.coupled,
-                    vanir_scale=args.vanir_scale,
+                    vanir_scale=args.vanir_scale, planner=args.planner,
                     leaf_shrink=args.leaf_shrink)
     results = []
     for seed in args.seeds:

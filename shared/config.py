@@ -269,7 +269,9 @@ class PlannerConfig(Section):
 
     id: str = Field(default="planner0", description="planner id: the key chunk policy/<id>")
     algorithm: Literal["value_iteration", "uct"] = Field(
-        default="value_iteration", description="value iteration (R-Max) or UCT (TEXPLORE)")
+        default="value_iteration", description="value iteration (R-Max's model; or TEXPLORE's "
+        "forest, tabulated over the discrete states it reaches) or UCT (TEXPLORE's default). "
+        "`rtmba run` picks the agent's own unless the file sets it for texplore")
     gamma: float = Field(default=0.99, gt=0.0, lt=1.0, description="discount")
     tolerance: float = Field(default=1e-4, gt=0.0, le=1.0,
                              description="value iteration stops below this change")
@@ -284,7 +286,9 @@ class PlannerConfig(Section):
         "bonuses too), exact_stays "
         "(the root's certain no-ops valued as reward + gamma V(s), not by rollouts), coupled "
         "(a rollout step's features sampled with one shared draw, likeliest outcomes "
-        "together)")
+        "together). value_iteration: max_states (the table's bound, 20000); with the texplore "
+        "learner also exploration (greedy or ee), ee_visits, ee_reward, ee_noop, exact_k, as "
+        "for uct")
 
     @field_validator("id")
     @classmethod

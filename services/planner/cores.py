@@ -42,13 +42,57 @@ class PlannerCore(Protocol):
         """Figures about the core's value table, for the service's metrics."""
 
 
+# Value iteration's options (planner.options) and their types; all but max_states apply
+# to a TEXPLORE forest only (R-Max explores through its own unknown pairs).
+VI_OPTIONS: dict[str, type] = {"max_states": int, "exploration": str, "ee_visits": int,
+                               "ee_reward": float, "ee_noop": float, "exact_k": float}
+VI_EXPLORATION = ("greedy", "ee")
+
+
+def parse_vi_options(raw: dict[str, Any]) -> dict[str, Any]:
+    """planner.options for value iteration, checked, with the defaults filled in (those of
+    UCT's options of the same names)."""
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in VI_OPTIONS:
+            raise ValueError(f"planner.options.{key}: unknown option for value_iteration "
+                             f"(allowed: {', '.join(sorted(VI_OPTIONS))})")
+        kind = VI_OPTIONS[key]
+        if isinstance(value, bool) or not isinstance(value, (kind, int) if kind is float
+                                                     else kind):
+            raise ValueError(f"planner.options.{key}: {value!r} is not a {kind.__name__}")
+        out[key] = float(value) if kind is float else value
+    if out.get("max_states", 1) < 1 or out.get("ee_visits", 0) < 0:
+        key = "max_states" if out.get("max_states", 1) < 1 else "ee_visits"
+        raise ValueError(f"planner.options.{key}: {out[key]!r} must be positive")
+    if out.get("exact_k", 0.0) < 0.0 or not 0.0 <= out.get("ee_noop", 0.0) <= 1.0:
+        key = "exact_k" if out.get("exact_k", 0.0) < 0.0 else "ee_noop"
+        raise ValueError(f"planner.options.{key}: {out[key]!r} is out of range")
+    kind = out.setdefault("exploration", "greedy")
+    if kind not in VI_EXPLORATION:
+        raise ValueError(f"planner.options.exploration: {kind!r} is not one of "
+                         f"{', '.join(VI_EXPLORATION)} for value_iteration")
+    out.setdefault("max_states", 20_000)
+    out.setdefault("ee_visits", 1 if kind == "ee" else 0)
+    out.setdefault("ee_noop", 0.5 if kind == "ee" else 0.0)
+    out.setdefault("ee_reward", None)
+    out.setdefault("exact_k", None)
+    return out
+
+
 class ValueIterationCore:
-    """R-Max's planner: solve the tabular model; unknown pairs are worth qmax."""
+    """Value iteration on the newest model, solved exactly: R-Max's tabular model (unknown
+    pairs are worth qmax), or a TEXPLORE forest written out as a table over the discrete
+    states it reaches (:mod:`services.planner.forest_table`)."""
 
     def __init__(self, spec: EnvSpec, cfg: PlannerConfig, budgeted: bool = False) -> None:
         from shared.snapshots.tabular import TabularModel
 
         self.spec = spec
+        self.options = parse_vi_options(cfg.options)
+        self.max_states = self.options["max_states"]
+        self._forest = None  # the newest forest snapshot, when the learner is texplore
+        self.clipped = 0  # forest successors beyond max_states at the last tabulation
         # A budgeted actor acts on a row only once it is planned on the newest experience.
         self.budgeted = budgeted
         # The learner's progress was announced with a single root row, so the last full
@@ -68,17 +112,40 @@ class ValueIterationCore:
         return self._updates
 
     def table_stats(self) -> dict[str, int]:
-        return {"table_states": int(self.q.shape[0])}
+        stats = {"table_states": int(self.q.shape[0])}
+        if self._forest is not None:
+            stats["clipped_successors"] = self.clipped
+        return stats
 
     def load_model(self, model: dict[str, Any]) -> None:
         from shared.snapshots.tabular import TabularModel
 
+        if isinstance(model, dict) and "tree_root" in model:
+            from services.planner.forest_table import check_tabulable
+            from shared.snapshots.forest import ForestSnapshot
+
+            snap = ForestSnapshot.from_dict(model)
+            if snap.dim != self.spec.dim or snap.num_actions != self.spec.num_actions:
+                raise ValueError(f"model is {snap.dim}-D with {snap.num_actions} actions; env "
+                                 f"is {self.spec.dim}-D with {self.spec.num_actions}")
+            check_tabulable(self.spec, snap.history)
+            self._forest = snap
+            self._dirty = True
+            return
+        o = self.options
+        if o["exploration"] != "greedy" or o["ee_visits"] or o["exact_k"] is not None:
+            raise ValueError("planner.options exploration, ee_* and exact_k are for a TEXPLORE "
+                             "forest; an R-Max model explores through its unknown pairs")
         new = TabularModel.from_dict(model)
         if new.dim != self.spec.dim or new.num_actions != self.spec.num_actions:
             raise ValueError(f"model is {new.dim}-D with {new.num_actions} actions; "
                              f"env is {self.spec.dim}-D with {self.spec.num_actions}")
         self.model = new
         self._dirty = True
+
+    def q_values(self, state: np.ndarray) -> np.ndarray:
+        """The last solve's action values of ``state`` (qmax for a state it did not list)."""
+        return self._root_row(np.asarray(state, dtype=np.float64)).copy()
 
     def _root_row(self, root: np.ndarray) -> np.ndarray:
         idx = self.model.index_of(root)
@@ -90,8 +157,15 @@ class ValueIterationCore:
              budget_s: float, history: tuple[int, ...] = ()) -> PolicyRows | None:
         from services.planner.value_iteration import solve
 
+        if (self._forest is not None and root is not None
+                and self.model.index_of(root) is None
+                and self.model.num_states < self.max_states):
+            self._dirty = True  # a root the table does not reach yet: list from it too
         if self._dirty:
-            # States are only ever appended by the learner, so old rows warm-start new ones.
+            if self._forest is not None:
+                self._tabulate(root)
+            # States are only ever appended (by the learner, or here as the seeds of the
+            # next table), so old rows warm-start new ones.
             warm = self.q if len(self.q) <= self.model.num_states else None
             self.q, sweeps = solve(self.model, self.gamma, self.qmax, self.tol, q0=warm)
             self.sweeps += sweeps
@@ -117,6 +191,22 @@ class ValueIterationCore:
             return PolicyRows(root[None, :].copy(), self._root_row(root)[None, :].copy(),
                               full=False, complete=True, rollouts=1)
         return None
+
+
+    def _tabulate(self, root: np.ndarray | None) -> None:
+        from services.planner.forest_table import explore, tabulate
+
+        snap = self._forest
+        # The last table's states come first, in their order, so its values warm-start.
+        parts = [self.model.states, snap.visit_states]
+        if root is not None:
+            parts.append(root[None, :])
+        table = tabulate(snap, self.spec, np.vstack(parts), self.max_states)
+        o = self.options
+        ee_reward = self.spec.reward_max if o["ee_reward"] is None else o["ee_reward"]
+        self.model = explore(table.model, snap, o["ee_visits"], ee_reward, o["ee_noop"],
+                             o["exact_k"])
+        self.clipped = table.clipped
 
 
 def make_core(spec: EnvSpec, cfg: PlannerConfig,

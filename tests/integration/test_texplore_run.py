@@ -67,3 +67,38 @@ def test_a_bounded_planner_table_forgets_and_the_run_goes_on(processes: Processe
     assert planner["evicted_states"] > 0, planner
     assert 0 < planner["table_states"] <= 804, planner
     assert planner["updates"] >= 50
+
+
+def test_texplore_planned_by_value_iteration_in_both_modes(processes: Processes,
+                                                           tmp_path: Path) -> None:
+    config = tmp_path / "vi.toml"
+    config.write_text('[planner]\nalgorithm = "value_iteration"\n\n[planner.options]\n'
+                      'exploration = "ee"\nee_reward = -0.5\n')
+    for timing in (("--rate", "20"), ("--rollouts", "1")):
+        run = tmp_path / timing[0].strip("-")
+        run.mkdir()
+        metrics = _run(processes, run, "--config", str(config), *timing)
+        planner, actor = metrics["planner"], metrics["actor"]
+        # The forest written out over Taxi's states it reaches, solved once per model.
+        assert 0 < planner["table_states"] <= 500, planner
+        assert planner["clipped_successors"] == 0
+        assert planner["updates"] > 1, planner  # solved again as the model grew
+        assert actor["fallback_actions"] < 0.2 * actor["actions"], actor
+        if timing[0] == "--rollouts":
+            assert actor.get("budget_timeouts", 0) == 0, actor
+
+
+def test_value_iteration_refuses_a_continuous_env_before_starting(processes: Processes,
+                                                                  tmp_path: Path) -> None:
+    config = tmp_path / "vi.toml"
+    config.write_text('[planner]\nalgorithm = "value_iteration"\n')
+    log = tmp_path / "supervisor.log"
+    proc = processes.start(
+        rtmba_cmd("run", "--config", str(config), "--env", "mountaincar", "--agent",
+                  "texplore", "--episodes", "1", "--run-dir", str(tmp_path / "run"),
+                  "--quiet"),
+        log=log,
+    )
+    assert proc.wait(timeout=60) != 0
+    assert "bins=N" in log.read_text()
+    assert not (tmp_path / "run" / "metrics.json").exists()

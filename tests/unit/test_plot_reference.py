@@ -110,6 +110,15 @@ def test_run_mode(actor: dict, want: str) -> None:
     assert run_mode({"actor": actor}) == want
 
 
+def test_texplore_solving_its_forest_is_a_mode_of_its_own() -> None:
+    vi = {"run": {"agent": "texplore"}, "planner": {"algorithm": "value_iteration"}}
+    assert run_mode({**vi, "actor": {"rollouts": 1}}) == "VI"
+    assert run_mode({**vi, "actor": {"rate_hz": 10.0}}) == "10 Hz, VI"
+    # R-Max always solves its model by value iteration: its modes stay as they were.
+    rmax = {"run": {"agent": "rmax"}, "planner": {"algorithm": "value_iteration"}}
+    assert run_mode({**rmax, "actor": {"rollouts": 1}}) == "K 1"
+
+
 def test_runs_planned_another_way_are_curves_of_their_own(tmp_path: Path) -> None:
     fast = read_run_dir(_run_dir(tmp_path / "f", '\n[actor]\nrate_hz = 10.0\n'))
     budget = read_run_dir(_run_dir(tmp_path / "k", '\n[actor]\nrollouts = 300\n'))

@@ -1,0 +1,260 @@
+"""A TEXPLORE forest's averaged predictions written out as a tabular model.
+
+Where the state space is discrete and small enough to list (Taxi, a binned Mountain Car),
+value iteration on the forest's expected model gives its action values exactly, where UCT
+estimates them from sampled rollouts. The sampling noise matters when actions differ by
+little: on a binned Mountain Car a push changes the velocity bin a few times in a hundred,
+so the action values of a bin differ by tenths while a few hundred rollouts estimate each
+to within a few units, and the greedy choice flips from step to step.
+
+The table holds every state reachable from the seed states under the model's predictions
+(the product of the per-feature distributions, the forest's own independence assumption),
+up to ``max_states``. A successor beyond that bound is mapped back to its source state, so
+the table stays closed; the caller learns how many were (``clipped``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from shared.description import EnvSpec
+from shared.snapshots.forest import (
+    NO_DATA_REWARD,
+    ForestSnapshot,
+    encode_input,
+    output_distribution,
+)
+from shared.snapshots.tabular import TabularModel, state_key
+
+# Successor probabilities below this are dropped (and the rest renormalised): a product of
+# per-feature distributions has many negligible corners.
+MIN_PROB = 1e-6
+# At most this many successors per (state, action).
+MAX_SUCCESSORS = 4096
+
+
+class ForestTable(NamedTuple):
+    model: TabularModel
+    clipped: int  # successors beyond max_states, mapped back to their source state
+
+
+def check_tabulable(spec: EnvSpec, history: int) -> None:
+    """ValueError unless value iteration can list this spec's states from a forest."""
+    continuous = [f.name for f in spec.features if not f.discrete]
+    if continuous:
+        raise ValueError(
+            "planner.algorithm = \"value_iteration\" with the texplore learner needs discrete "
+            f"features; {', '.join(continuous)} are continuous (discretise them with the env "
+            "option bins=N, or use planner.algorithm = \"uct\")")
+    if history:
+        raise ValueError("planner.algorithm = \"value_iteration\" with the texplore learner "
+                         "does not plan over action histories; use planner.algorithm = \"uct\" "
+                         "for learner.options.history > 0")
+
+
+@nb.njit(cache=True)
+def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_prob,
+            succ, prob, count, reward, term, scratch_s, scratch_p, buf_v, buf_p):
+    """Every action's expected reward, termination and joint successor distribution from
+    ``state`` (into ``succ[a, :count[a]]``, ``prob[a, :count[a]]``, summing to 1): the
+    product of the features' predicted distributions, values rounded and clipped to their
+    ranges, joint outcomes below ``min_prob`` dropped. At most ``succ.shape[1]`` outcomes
+    are kept, the likeliest first met; the rest's mass is renormalised away."""
+    cap = succ.shape[1]
+    no_history = np.empty(0, dtype=np.int64)
+    vals = np.empty(buf_v.size)
+    ps = np.empty(buf_v.size)
+    for a in range(num_actions):
+        x = encode_input(state, a, no_history, num_actions, 0)
+        n, _ = output_distribution(arrs, dim, x, buf_v, buf_p)
+        r = NO_DATA_REWARD
+        if n > 0:
+            r = 0.0
+            for q in range(n):
+                r += buf_v[q] * buf_p[q]
+        reward[a] = r
+        t = 0.0
+        if episodic:
+            n, _ = output_distribution(arrs, dim + 1, x, buf_v, buf_p)
+            for q in range(n):
+                t += buf_v[q] * buf_p[q]
+            t = min(max(t, 0.0), 1.0)
+        term[a] = t
+        k = 1
+        succ[a, 0, :] = state
+        prob[a, 0] = 1.0
+        for f in range(dim):
+            n, _ = output_distribution(arrs, f, x, buf_v, buf_p)
+            nv = 0
+            if n == 0:  # no data: the feature stays put
+                vals[0] = state[f]
+                ps[0] = 1.0
+                nv = 1
+            for q in range(n):
+                v = buf_v[q] + (state[f] if relative else 0.0)
+                v = min(max(np.rint(v), lows[f]), highs[f])
+                if nv > 0 and vals[nv - 1] == v:  # sorted, so equal values are adjacent
+                    ps[nv - 1] += buf_p[q]
+                else:
+                    vals[nv] = v
+                    ps[nv] = buf_p[q]
+                    nv += 1
+            m = 0
+            for j in range(k):
+                for q in range(nv):
+                    w = prob[a, j] * ps[q]
+                    if w < min_prob or m >= cap:
+                        continue
+                    scratch_s[m, :] = succ[a, j, :]
+                    scratch_s[m, f] = vals[q]
+                    scratch_p[m] = w
+                    m += 1
+            if m == 0:  # every outcome negligible: keep the likeliest alone
+                best = 0
+                for q in range(nv):
+                    if ps[q] > ps[best]:
+                        best = q
+                scratch_s[0, :] = succ[a, 0, :]
+                scratch_s[0, f] = vals[best]
+                scratch_p[0] = prob[a, 0]
+                m = 1
+            succ[a, :m, :] = scratch_s[:m, :]
+            prob[a, :m] = scratch_p[:m]
+            k = m
+        total = 0.0
+        for j in range(k):
+            total += prob[a, j]
+        for j in range(k):
+            prob[a, j] /= total
+        count[a] = k
+
+
+def tabulate(snap: ForestSnapshot, spec: EnvSpec, seeds: np.ndarray,
+             max_states: int) -> ForestTable:
+    """The forest's expected model over the states reachable from ``seeds`` (rows in order:
+    the seeds first, deduplicated, then states as they are reached)."""
+    lows = np.array([f.min for f in spec.features], dtype=np.float64)
+    highs = np.array([f.max for f in spec.features], dtype=np.float64)
+    na = spec.num_actions
+    index: dict[bytes, int] = {}
+    states: list[np.ndarray] = []
+
+    def add(state: np.ndarray) -> int | None:
+        key = state_key(state)
+        row = index.get(key)
+        if row is None and len(states) < max_states:
+            row = index[key] = len(states)
+            states.append(state)
+        return row
+
+    for s in np.asarray(seeds, dtype=np.float64).reshape(-1, spec.dim):
+        add(np.clip(np.rint(s), lows, highs))
+    arrs = snap.arrays()
+    leaf = snap.n_trees * snap.max_leaf_size
+    succ = np.empty((na, MAX_SUCCESSORS, spec.dim))
+    prob = np.empty((na, MAX_SUCCESSORS))
+    count = np.empty(na, dtype=np.int64)
+    r_row = np.empty(na)
+    t_row = np.empty(na)
+    scratch_s = np.empty((MAX_SUCCESSORS, spec.dim))
+    scratch_p = np.empty(MAX_SUCCESSORS)
+    buf_v, buf_p = np.empty(leaf), np.empty(leaf)
+    reward: list[np.ndarray] = []
+    terminal: list[np.ndarray] = []
+    src: list[int] = []
+    act: list[int] = []
+    dst: list[int] = []
+    w: list[float] = []
+    clipped = 0
+    i = 0
+    while i < len(states):
+        _expand(arrs, states[i], na, spec.dim, bool(snap.relative), bool(snap.episodic), lows,
+                highs, MIN_PROB, succ, prob, count, r_row, t_row, scratch_s, scratch_p, buf_v,
+                buf_p)
+        reward.append(r_row.copy())
+        terminal.append(t_row.copy())
+        for a in range(na):
+            alive = 1.0 - t_row[a]
+            merged: dict[int, float] = {}
+            for j in range(count[a]):
+                row = add(succ[a, j].copy())
+                if row is None:
+                    clipped += 1
+                    row = i
+                merged[row] = merged.get(row, 0.0) + prob[a, j] * alive
+            for row, p in merged.items():
+                src.append(i)
+                act.append(a)
+                dst.append(row)
+                w.append(p)
+        i += 1
+    n = len(states)
+    model = TabularModel(
+        states=np.array(states, dtype=np.float64).reshape(n, spec.dim),
+        known=np.ones((n, na), dtype=bool),
+        reward=np.array(reward, dtype=np.float64).reshape(n, na),
+        terminal=np.array(terminal, dtype=np.float64).reshape(n, na),
+        trans_src=np.array(src, dtype=np.int64),
+        trans_action=np.array(act, dtype=np.int64),
+        trans_dst=np.array(dst, dtype=np.int64),
+        trans_prob=np.array(w, dtype=np.float64),
+    )
+    return ForestTable(model, clipped)
+
+
+def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward: float,
+            ee_noop: float, exact_k: float | None) -> TabularModel:
+    """The table with TEXPLORE's planning adjustments, as UCT applies them per rollout step:
+
+    - ``exact_k``: a pair experienced n times plans with the experienced mean reward and
+      termination blended in, weight n / (n + exact_k) (terminations only where the forest
+      leaves some mass to successors, which are rescaled to keep the row a distribution);
+    - explicit exploration: a pair experienced fewer than ``ee_visits`` times in that exact
+      state, which the table says leaves the state unchanged with probability at least
+      ``ee_noop``, plans with reward max(predicted, ``ee_reward``).
+    """
+    na = model.num_actions
+    seen = np.zeros((model.num_states, na))
+    r_sum = np.zeros((model.num_states, na))
+    t_sum = np.zeros((model.num_states, na))
+    counts = snap.visit_counts
+    for a in range(na):
+        for q in range(int(snap.visit_start[a]), int(snap.visit_start[a + 1])):
+            row = model.index_of(snap.visit_states[q])
+            if row is None:
+                continue
+            n = 1.0 if counts is None else float(counts[q])
+            seen[row, a] += n
+            if snap.visit_rewards is not None:
+                r_sum[row, a] += float(snap.visit_rewards[q])
+                t_sum[row, a] += float(snap.visit_terms[q])
+    reward = model.reward.copy()
+    terminal = model.terminal.copy()
+    prob = model.trans_prob.copy()
+    if exact_k is not None and snap.visit_rewards is not None:
+        w = np.divide(seen, seen + exact_k, out=np.zeros_like(seen), where=seen > 0)
+        mean_r = np.divide(r_sum, seen, out=np.zeros_like(seen), where=seen > 0)
+        mean_t = np.divide(t_sum, seen, out=np.zeros_like(seen), where=seen > 0)
+        ok = np.isfinite(mean_r)
+        reward = np.where(ok, w * mean_r + (1.0 - w) * reward, reward)
+        blended = np.where(ok & (terminal < 1.0 - 1e-9), w * mean_t + (1.0 - w) * terminal,
+                           terminal)
+        scale = np.divide(1.0 - blended, 1.0 - terminal, out=np.ones_like(terminal),
+                          where=terminal < 1.0 - 1e-9)
+        prob = prob * scale[model.trans_src, model.trans_action]
+        terminal = blended
+    if ee_visits > 0:
+        stay = np.zeros((model.num_states, na))
+        self_loop = model.trans_src == model.trans_dst
+        np.add.at(stay, (model.trans_src[self_loop], model.trans_action[self_loop]),
+                  model.trans_prob[self_loop])
+        # As UCT's gate: the features' chance of staying, whatever the termination.
+        alive = 1.0 - model.terminal
+        stay = np.divide(stay, alive, out=np.zeros_like(stay), where=alive > 1e-9)
+        untried = (seen < ee_visits) & (stay >= ee_noop - 1e-9)
+        reward = np.where(untried, np.maximum(reward, ee_reward), reward)
+    return TabularModel(model.states, model.known, reward, terminal, model.trans_src,
+                        model.trans_action, model.trans_dst, prob)
