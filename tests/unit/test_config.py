@@ -76,3 +76,17 @@ def test_the_mountain_car_example_builds_its_agent() -> None:
     assert [(f.min, f.max) for f in env.spec.features] == [(0, 10)] * 2  # zero-aligned
     agent = TexploreAgent(env.spec, cfg.learner)
     assert agent.model.leaf_shrink == 2.0
+
+
+def test_the_example_configs_load_and_their_planner_options_parse() -> None:
+    from services.planner.cores import parse_vi_options
+    from services.planner.uct_core import parse_options
+
+    examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))
+    assert len(examples) >= 2
+    for path in examples:
+        config = load(str(path))
+        parse = parse_vi_options if config.planner.algorithm == "value_iteration" else (
+            parse_options)
+        if config.run.agent == "texplore":
+            parse(config.planner.options)
