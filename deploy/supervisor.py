@@ -413,7 +413,7 @@ def planner_algorithm(base: Config, agent: str) -> str:
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    from rtmba.cli import AGENT_EXPLORATION, user_env_options
+    from rtmba.cli import AGENT_EXPLORATION, AGENT_PLANNERS, user_env_options
     from services.env.registry import make_env
 
     if getattr(args, "resume", None):
@@ -465,13 +465,16 @@ def run_from_args(args: argparse.Namespace) -> int:
         from services.env.sdk import read_seeds
 
         read_seeds(config.env.seeds_file, env.spec)
-    if agent == "texplore" and config.planner.algorithm == "value_iteration":
-        from services.planner.cores import parse_vi_options
+    if config.planner.algorithm == "value_iteration" and AGENT_PLANNERS[agent]:
+        from services.planner.cores import check_tabular_options, parse_vi_options
         from services.planner.forest_table import check_tabulable
 
         try:
-            parse_vi_options(config.planner.options)
-            check_tabulable(env.spec, int(config.learner.options.get("history", 0)))
+            options = parse_vi_options(config.planner.options)
+            if agent == "texplore":
+                check_tabulable(env.spec, int(config.learner.options.get("history", 0)))
+            else:
+                check_tabular_options(options)
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
     close = getattr(env, "close", None)

@@ -62,12 +62,12 @@ def parse_vi_options(raw: dict[str, Any]) -> dict[str, Any]:
                                                      else kind):
             raise ValueError(f"planner.options.{key}: {value!r} is not a {kind.__name__}")
         out[key] = float(value) if kind is float else value
-    if out.get("max_states", 1) < 1 or out.get("ee_visits", 0) < 0:
-        key = "max_states" if out.get("max_states", 1) < 1 else "ee_visits"
-        raise ValueError(f"planner.options.{key}: {out[key]!r} must be positive")
-    if out.get("exact_k", 0.0) < 0.0 or not 0.0 <= out.get("ee_noop", 0.0) <= 1.0:
-        key = "exact_k" if out.get("exact_k", 0.0) < 0.0 else "ee_noop"
-        raise ValueError(f"planner.options.{key}: {out[key]!r} is out of range")
+    for key, ok, what in (("max_states", lambda v: v >= 1, "must be positive"),
+                          ("ee_visits", lambda v: v >= 0, "must not be negative"),
+                          ("exact_k", lambda v: v >= 0.0, "must not be negative"),
+                          ("ee_noop", lambda v: 0.0 <= v <= 1.0, "must lie in [0, 1]")):
+        if key in out and not ok(out[key]):
+            raise ValueError(f"planner.options.{key}: {out[key]!r} {what}")
     kind = out.setdefault("exploration", "greedy")
     if kind not in VI_EXPLORATION:
         raise ValueError(f"planner.options.exploration: {kind!r} is not one of "
@@ -78,6 +78,14 @@ def parse_vi_options(raw: dict[str, Any]) -> dict[str, Any]:
     out.setdefault("ee_reward", None)
     out.setdefault("exact_k", None)
     return out
+
+
+def check_tabular_options(options: dict[str, Any]) -> None:
+    """ValueError if parsed value-iteration ``options`` ask for a forest's exploration."""
+    if options["exploration"] != "greedy" or options["ee_visits"] or (
+            options["exact_k"] is not None):
+        raise ValueError("planner.options exploration, ee_* and exact_k are for a TEXPLORE "
+                         "forest; an R-Max model explores through its unknown pairs")
 
 
 class ValueIterationCore:
@@ -132,10 +140,7 @@ class ValueIterationCore:
             self._forest = snap
             self._dirty = True
             return
-        o = self.options
-        if o["exploration"] != "greedy" or o["ee_visits"] or o["exact_k"] is not None:
-            raise ValueError("planner.options exploration, ee_* and exact_k are for a TEXPLORE "
-                             "forest; an R-Max model explores through its unknown pairs")
+        check_tabular_options(self.options)
         new = TabularModel.from_dict(model)
         if new.dim != self.spec.dim or new.num_actions != self.spec.num_actions:
             raise ValueError(f"model is {new.dim}-D with {new.num_actions} actions; "

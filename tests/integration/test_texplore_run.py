@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from tests.integration.conftest import Processes, read_episodes, read_json, rtmba_cmd
 
 
@@ -88,17 +90,23 @@ def test_texplore_planned_by_value_iteration_in_both_modes(processes: Processes,
             assert actor.get("budget_timeouts", 0) == 0, actor
 
 
-def test_value_iteration_refuses_a_continuous_env_before_starting(processes: Processes,
-                                                                  tmp_path: Path) -> None:
-    config = tmp_path / "vi.toml"
-    config.write_text('[planner]\nalgorithm = "value_iteration"\n')
+@pytest.mark.parametrize("agent, env, config, said", [
+    ("texplore", "mountaincar", '[planner]\nalgorithm = "value_iteration"\n', "bins=N"),
+    ("texplore", "taxi", '[planner]\nalgorithm = "value_iteration"\n\n[planner.options]\n'
+     'rollouts = 5\n', "allowed: ee_noop"),
+    ("rmax", "taxi", '[planner.options]\nexploration = "ee"\n', "R-Max"),
+])
+def test_value_iteration_settings_it_cannot_plan_are_refused_before_starting(
+        processes: Processes, tmp_path: Path, agent: str, env: str, config: str,
+        said: str) -> None:
+    path = tmp_path / "vi.toml"
+    path.write_text(config)
     log = tmp_path / "supervisor.log"
     proc = processes.start(
-        rtmba_cmd("run", "--config", str(config), "--env", "mountaincar", "--agent",
-                  "texplore", "--episodes", "1", "--run-dir", str(tmp_path / "run"),
-                  "--quiet"),
+        rtmba_cmd("run", "--config", str(path), "--env", env, "--agent", agent,
+                  "--episodes", "1", "--run-dir", str(tmp_path / "run"), "--quiet"),
         log=log,
     )
-    assert proc.wait(timeout=60) != 0
-    assert "bins=N" in log.read_text()
-    assert not (tmp_path / "run" / "metrics.json").exists()
+    assert proc.wait(timeout=60) == 2
+    assert said in log.read_text()
+    assert not (tmp_path / "run").exists()

@@ -113,7 +113,7 @@ def test_value_iteration_options_are_checked() -> None:
         parse_vi_options({"max_states": 0})
     with pytest.raises(ValueError, match="vanir"):
         parse_vi_options({"exploration": "vanir"})
-    with pytest.raises(ValueError, match="ee_noop: 1.5 is out of range"):
+    with pytest.raises(ValueError, match=r"ee_noop: 1.5 must lie in \[0, 1\]"):
         parse_vi_options({"ee_noop": 1.5})
     with pytest.raises(ValueError, match="is not a float"):
         parse_vi_options({"ee_reward": "high"})
