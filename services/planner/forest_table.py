@@ -62,7 +62,7 @@ def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_
     ``state`` (into ``succ[a, :count[a]]``, ``prob[a, :count[a]]``, summing to 1): the
     product of the features' predicted distributions, values rounded and clipped to their
     ranges, joint outcomes below ``min_prob`` dropped. At most ``succ.shape[1]`` outcomes
-    are kept, the likeliest first met; the rest's mass is renormalised away."""
+    are kept (the first met); the rest's mass is renormalised away."""
     cap = succ.shape[1]
     no_history = np.empty(0, dtype=np.int64)
     vals = np.empty(buf_v.size)
