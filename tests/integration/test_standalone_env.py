@@ -127,15 +127,17 @@ def test_rtmba_learns_on_a_standalone_env(processes: Processes, tmp_path: Path) 
     assert summary["episodes"] == EPISODES and len(returns) == EPISODES
     assert summary["rejected"] == {}, summary  # rtmba's actor sent only well-formed actions
 
-    # Everything the actor sent was learned (metrics are written about once a second).
+    # Everything the actor sent was learned. Metrics files are written about once a second,
+    # so both may still show an earlier moment when the env has finished: wait for the
+    # count the env reports, not merely for the two files to agree.
     actor_json = run_dir / "metrics" / "actor.json"
     learner_json = run_dir / "metrics" / "learner.json"
     settled = wait_for(
-        lambda: 0 < metric(actor_json, "experiences_sent") == metric(learner_json, "learned"),
-        10.0, 0.2)
+        lambda: metric(actor_json, "experiences_sent") == sum(steps)
+        == metric(learner_json, "learned"), 10.0, 0.2)
     sent, learned = metric(actor_json, "experiences_sent"), metric(learner_json, "learned")
     assert settled, f"actor sent {sent}, learner learned {learned}\n{all_logs()}"
-    assert sent == sum(steps)  # one experience per env step, none lost or invented
+    assert sent == sum(steps) == learned  # one experience per env step, none lost or invented
 
     # It learned the task: the last episodes walk straight to the goal (L - 1 steps),
     # which a policy that has not learned does not do, and beat a random policy.
