@@ -255,8 +255,8 @@ def main(argv: list[str] | None = None) -> None:
                         "reference's scale) or summed")
     p.add_argument("--planner", default="uct", choices=("uct", "value_iteration"),
                    help="UCT rollouts, or value iteration on the forest's expected model "
-                        "over the discrete states it reaches (K, VANIR and epsilon are UCT's; "
-                        "the ee flags and --exact-k apply to both)")
+                        "over the discrete states it reaches (K and the VANIR flags are UCT's; "
+                        "--epsilon, the ee flags and --exact-k apply to both)")
     p.add_argument("--leaf-shrink", type=float, default=0.0,
                    help="C4.5 leaves' distributions shrunk towards their parents' with this "
                         "weight (0: the reference's raw leaf counts)")
