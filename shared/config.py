@@ -35,6 +35,24 @@ def parse_bool(text: str) -> bool:
         return False
     raise ValueError(f"expected one of {sorted(_TRUE | _FALSE)}")
 
+def typed_options(raw: dict[str, Any], kinds: dict[str, Any], section: str,
+                  owner: str) -> dict[str, Any]:
+    """``raw`` converted by ``kinds`` (per key a type or a parsing function; a bool may be
+    given as text); ValueError naming ``section.key`` for an unknown key or a bad value."""
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in kinds:
+            raise ValueError(f"{section}.{key}: unknown option for {owner} "
+                             f"(allowed: {', '.join(sorted(kinds))})")
+        kind = kinds[key]
+        try:
+            out[key] = parse_bool(value) if kind is bool and isinstance(value, str) \
+                else kind(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{section}.{key}: {value!r} is not a {kind.__name__}") from None
+    return out
+
+
 AgentName = Literal["rmax", "texplore", "qlearning", "sarsa", "dyna"]
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from shared.config import LearnerConfig, parse_bool
+from shared.config import LearnerConfig, typed_options
 from shared.description import EnvSpec
 from shared.transition import Transition
 
@@ -18,17 +18,7 @@ OPTIONS: dict[str, type] = {"n_trees": int, "skip_prob": float, "bag_prob": floa
 
 
 def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in raw.items():
-        if key not in OPTIONS:
-            raise ValueError(f"learner.options.{key}: unknown option for texplore "
-                             f"(allowed: {', '.join(sorted(OPTIONS))})")
-        kind = OPTIONS[key]
-        try:
-            out[key] = parse_bool(value) if kind is bool and isinstance(value, str) \
-                else kind(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"learner.options.{key}: {value!r} is not a {kind.__name__}") from None
+    out = typed_options(raw, OPTIONS, "learner.options", "texplore")
     if "n_trees" in out and out["n_trees"] < 1:
         raise ValueError("learner.options.n_trees: must be at least 1")
     if out.get("m5", "auto") not in ("auto", "none", "all"):

@@ -12,7 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from shared.config import PlannerConfig
+from shared.config import PlannerConfig, typed_options
 from shared.description import EnvSpec
 
 
@@ -52,16 +52,7 @@ VI_EXPLORATION = ("greedy", "ee")
 def parse_vi_options(raw: dict[str, Any]) -> dict[str, Any]:
     """planner.options for value iteration, checked, with the defaults filled in (those of
     UCT's options of the same names)."""
-    out: dict[str, Any] = {}
-    for key, value in raw.items():
-        if key not in VI_OPTIONS:
-            raise ValueError(f"planner.options.{key}: unknown option for value_iteration "
-                             f"(allowed: {', '.join(sorted(VI_OPTIONS))})")
-        kind = VI_OPTIONS[key]
-        if isinstance(value, bool) or not isinstance(value, (kind, int) if kind is float
-                                                     else kind):
-            raise ValueError(f"planner.options.{key}: {value!r} is not a {kind.__name__}")
-        out[key] = float(value) if kind is float else value
+    out = typed_options(raw, VI_OPTIONS, "planner.options", "value_iteration")
     for key, ok, what in (("max_states", lambda v: v >= 1, "must be positive"),
                           ("ee_visits", lambda v: v >= 0, "must not be negative"),
                           ("exact_k", lambda v: v >= 0.0, "must not be negative"),

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from services.planner.cores import PolicyRows
-from shared.config import PlannerConfig, parse_bool
+from shared.config import PlannerConfig, typed_options
 from shared.description import EnvSpec
 
 OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": float,
@@ -60,18 +60,7 @@ def check_history(learner_options: dict[str, Any], planner_options: dict[str, An
 
 
 def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in raw.items():
-        if key not in OPTIONS:
-            raise ValueError(f"planner.options.{key}: unknown option for uct "
-                             f"(allowed: {', '.join(sorted(OPTIONS))})")
-        kind = OPTIONS[key]
-        try:
-            out[key] = parse_bool(value) if kind is bool and isinstance(value, str) \
-                else kind(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"planner.options.{key}: {value!r} is not a "
-                             f"{OPTIONS[key].__name__}") from None
+    out = typed_options(raw, OPTIONS, "planner.options", "uct")
     from services.planner.uct import VANIR_SCALES
 
     if out.get("vanir_scale", "mean") not in VANIR_SCALES:
