@@ -26,6 +26,7 @@ from shared.snapshots.forest import (
     ForestSnapshot,
     encode_input,
     output_distribution,
+    output_mean,
 )
 from shared.snapshots.tabular import TabularModel, state_key
 
@@ -69,20 +70,11 @@ def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_
     ps = np.empty(buf_v.size)
     for a in range(num_actions):
         x = encode_input(state, a, no_history, num_actions, 0)
-        n, _ = output_distribution(arrs, dim, x, buf_v, buf_p)
-        r = NO_DATA_REWARD
-        if n > 0:
-            r = 0.0
-            for q in range(n):
-                r += buf_v[q] * buf_p[q]
-        reward[a] = r
+        reward[a], _ = output_mean(arrs, dim, x, buf_v, buf_p, NO_DATA_REWARD)
         t = 0.0
         if episodic:
-            n, _ = output_distribution(arrs, dim + 1, x, buf_v, buf_p)
-            for q in range(n):
-                t += buf_v[q] * buf_p[q]
-            t = min(max(t, 0.0), 1.0)
-        term[a] = t
+            t, _ = output_mean(arrs, dim + 1, x, buf_v, buf_p, 0.0)
+        term[a] = min(max(t, 0.0), 1.0)
         k = 1
         succ[a, 0, :] = state
         prob[a, 0] = 1.0

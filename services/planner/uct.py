@@ -36,9 +36,11 @@ import numpy as np
 
 from shared.description import EnvSpec
 from shared.snapshots.forest import (
+    NO_DATA_REWARD,
     ForestSnapshot,
     novelty_core,
     output_distribution,
+    output_mean,
     seed_sampler,
     visit_stats_core,
 )
@@ -241,19 +243,12 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
         c_off[sid, a, f] = off
         c_len[sid, a, f] = n
         counters[1] += n
-    n, dis = output_distribution(arrs, dim, x, buf_v, buf_p)
+    r, dis = output_mean(arrs, dim, x, buf_v, buf_p, NO_DATA_REWARD)
     dis_total += dis
-    r = -0.001
-    if n > 0:
-        r = 0.0
-        for q in range(n):
-            r += buf_v[q] * buf_p[q]
     t = 0.0
     if episodic:
-        n, dis = output_distribution(arrs, dim + 1, x, buf_v, buf_p)
+        t, dis = output_mean(arrs, dim + 1, x, buf_v, buf_p, 0.0)
         dis_total += dis
-        for q in range(n):
-            t += buf_v[q] * buf_p[q]
         t = min(max(t, 0.0), 1.0)
     n_seen = 0  # real experiences of this pair in this (discretised) state
     key = np.int64(0)

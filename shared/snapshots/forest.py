@@ -563,6 +563,19 @@ def c45_distribution(arrs, out, x, buf_v, buf_p):
 
 
 @nb.njit(cache=True)
+def output_mean(arrs, out, x, buf_v, buf_p, empty):
+    """Expected value of output ``out`` (``empty`` when no tree has data) and the trees'
+    disagreement, as :func:`output_distribution` gives it."""
+    n, dis = output_distribution(arrs, out, x, buf_v, buf_p)
+    if n == 0:
+        return empty, dis
+    mean = 0.0
+    for q in range(n):
+        mean += buf_v[q] * buf_p[q]
+    return mean, dis
+
+
+@nb.njit(cache=True)
 def novelty_core(state, action, visit_states, visit_start, lows, highs):
     dim = state.size
     best = 0.0
@@ -612,19 +625,11 @@ def _draw(values, probs, n):
 @nb.njit(cache=True)
 def sample_core(arrs, state, x, dim, relative, episodic, out, buf_v, buf_p):
     """Sample termination then each feature into ``out``; returns (expected reward, term)."""
-    n, _ = output_distribution(arrs, dim, x, buf_v, buf_p)
-    reward = NO_DATA_REWARD
-    if n > 0:
-        reward = 0.0
-        for q in range(n):
-            reward += buf_v[q] * buf_p[q]
+    reward, _ = output_mean(arrs, dim, x, buf_v, buf_p, NO_DATA_REWARD)
     term = False
     if episodic:
-        n, _ = output_distribution(arrs, dim + 1, x, buf_v, buf_p)
-        if n > 0:
-            p = 0.0
-            for q in range(n):
-                p += buf_v[q] * buf_p[q]
+        p, _ = output_mean(arrs, dim + 1, x, buf_v, buf_p, np.nan)
+        if not np.isnan(p):  # no data: no draw, so the generator's stream is as it was
             term = np.random.random() < p
     for f in range(dim):
         n, _ = output_distribution(arrs, f, x, buf_v, buf_p)
