@@ -58,6 +58,7 @@ class RunConfig:
     coupled: bool = False  # a rollout step's features sampled with one shared draw
     vanir_scale: str = "mean"  # VANIR's measures averaged over features ("mean") or summed
     planner: str = "uct"  # or "value_iteration": the forest's expected model solved exactly
+    joint: bool = False  # the state's change learned as one outcome, not per feature
 
 
 @dataclass
@@ -88,7 +89,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
                           history=cfg.history, m5=cfg.m5,
                           continuous_reward=spec.reward_continuous
                           if cfg.continuous_reward is None else cfg.continuous_reward,
-                          smooth_k=cfg.smooth_k, leaf_shrink=cfg.leaf_shrink)
+                          smooth_k=cfg.smooth_k, leaf_shrink=cfg.leaf_shrink,
+                          joint=cfg.joint)
     nstates = cfg.nstates if cfg.nstates is not None else DEFAULT_NSTATES.get(spec.name, 10)
     planner = UCTPlanner(spec, gamma=cfg.gamma, lam=cfg.lam, max_depth=cfg.max_depth, seed=seed,
                          exploration=Exploration(cfg.epsilon, cfg.variance, cfg.novelty,
@@ -260,6 +262,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--leaf-shrink", type=float, default=0.0,
                    help="C4.5 leaves' distributions shrunk towards their parents' with this "
                         "weight (0: the reference's raw leaf counts)")
+    p.add_argument("--joint", action="store_true",
+                   help="learn the state's change as one outcome (one forest over the change "
+                        "vectors seen), not per feature; discrete features only")
     args = p.parse_args(argv)
     env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
     nstates = None if args.nstates is None else (
@@ -275,7 +280,7 @@ def main(argv: list[str] | None = None) -> None:
                     continuous_reward=args.continuous_reward, max_states=args.max_states,
                     exact_k=args.exact_k, exact_stays=args.exact_stays, coupled=args.coupled,
                     vanir_scale=args.vanir_scale, planner=args.planner,
-                    leaf_shrink=args.leaf_shrink)
+                    leaf_shrink=args.leaf_shrink, joint=args.joint)
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, env_opts or None, seed), cfg, seed)

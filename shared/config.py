@@ -273,7 +273,8 @@ class LearnerConfig(Section):
     options: dict[str, Any] = Field(
         default_factory=dict, description="agent options (texplore: n_trees, skip_prob, "
         "bag_prob, relative, history, m5, continuous_reward, smooth_k, leaf_shrink (C4.5 "
-        "leaves shrunk towards their parents with this weight; 0: raw counts); "
+        "leaves shrunk towards their parents with this weight; 0: raw counts), joint (the "
+        "state's change learned as one outcome, not per feature; discrete features only); "
         "qlearning/sarsa/dyna: their constructor's)")
 
     @field_validator("id")

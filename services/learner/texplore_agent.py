@@ -11,10 +11,12 @@ from shared.transition import Transition
 # learner.options keys and their types; anything else is refused by name.
 OPTIONS: dict[str, type] = {"n_trees": int, "skip_prob": float, "bag_prob": float,
                             "relative": bool, "history": int, "m5": str,
-                            "continuous_reward": bool, "smooth_k": float, "leaf_shrink": float}
+                            "continuous_reward": bool, "smooth_k": float, "leaf_shrink": float,
+                            "joint": bool}
 # m5: "auto" (M5 regression trees for features marked discrete=False), "none", "all";
 # continuous_reward: an M5 forest for the reward too; smooth_k: M5 smoothing (0: none);
-# leaf_shrink: C4.5 leaves' distributions shrunk towards their parents' with weight k.
+# leaf_shrink: C4.5 leaves' distributions shrunk towards their parents' with weight k;
+# joint: the state's change learned as one outcome (discrete features only).
 
 
 def parse_options(raw: dict[str, Any]) -> dict[str, Any]:

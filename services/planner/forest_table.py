@@ -78,7 +78,21 @@ def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_
         k = 1
         succ[a, 0, :] = state
         prob[a, 0] = 1.0
-        for f in range(dim):
+        joint = arrs[22][0]
+        if joint >= 0:  # joint effects: the outcomes are the successors
+            n, _ = output_distribution(arrs, joint, x, buf_v, buf_p)
+            k = max(min(n, cap), 1)
+            for q in range(min(n, cap)):
+                row = arrs[21][int(buf_v[q])]
+                inside = True
+                for f in range(dim):
+                    v = np.rint(state[f] + row[f] if relative else row[f])
+                    succ[a, q, f] = v
+                    inside = inside and lows[f] <= v <= highs[f]
+                if not inside:  # as UCT's rollouts: a step out of the ranges stays put
+                    succ[a, q, :] = state
+                prob[a, q] = buf_p[q]
+        for f in range(dim if joint >= 0 else 0, dim):  # per-feature outputs
             n, _ = output_distribution(arrs, f, x, buf_v, buf_p)
             nv = 0
             if n == 0:  # no data: the feature stays put

@@ -202,6 +202,42 @@ def _most_likely_first(values, probs, n):
 
 
 @nb.njit(cache=True)
+def _fill_joint(sid, a, sv, c_off, c_len, pool_v, pool_c, arrs, joint, dim, relative,
+                counters, x, buf_v, buf_p):
+    """Joint effects: every feature's pool lists the joint outcomes in the same order with
+    the same cumulative probabilities, so one shared draw picks one whole outcome. Returns
+    (disagreement counted once per feature, probability that nothing changes)."""
+    n, dis = output_distribution(arrs, joint, x, buf_v, buf_p)
+    vectors = arrs[21]
+    p_stay = 1.0 if n == 0 else 0.0
+    for q in range(n):
+        row = int(buf_v[q])
+        same = True
+        for f in range(dim):
+            if abs(vectors[row, f] - (0.0 if relative else sv[f])) > 1e-9:
+                same = False
+        if same:
+            p_stay += buf_p[q]
+    for f in range(dim):
+        off = counters[1]
+        if n == 0:  # no data: the state stays put
+            pool_v[off] = 0.0 if relative else sv[f]
+            pool_c[off] = 1.0
+            c_len[sid, a, f] = 1
+        else:
+            acc = 0.0
+            for q in range(n):
+                pool_v[off + q] = vectors[int(buf_v[q]), f]
+                acc += buf_p[q]
+                pool_c[off + q] = acc
+            pool_c[off + n - 1] = 1.0
+            c_len[sid, a, f] = n
+        c_off[sid, a, f] = off
+        counters[1] += c_len[sid, a, f]
+    return dis * dim, p_stay
+
+
+@nb.njit(cache=True)
 def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start, lows, highs,
           fparams, iparams, counters, x, buf_v, buf_p, kp, ee):
     """Cache the model's prediction for (state ``sid``, action ``a``)."""
@@ -218,7 +254,11 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
             x[dim + n_act * (1 + k) + h] = 1.0
     dis_total = 0.0
     p_stay = 1.0  # predicted probability that the state does not change
-    for f in range(dim):
+    joint = arrs[22][0]
+    if joint >= 0:
+        dis_total, p_stay = _fill_joint(sid, a, sv, c_off, c_len, pool_v, pool_c, arrs, joint,
+                                        dim, relative, counters, x, buf_v, buf_p)
+    for f in range(dim if joint >= 0 else 0, dim):  # per-feature outputs
         n, dis = output_distribution(arrs, f, x, buf_v, buf_p)
         dis_total += dis
         off = counters[1]
@@ -293,7 +333,8 @@ def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cach
     """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done).
     Status 1: the state table, 2: the prediction pool needs to grow first."""
     gamma, lam, bonus_scale = fparams[0], fparams[1], fparams[2]
-    coupled = fparams[13] != 0.0  # one draw for all of a step's features
+    # One draw for all of a step's features (joint effects: the pools are laid out so).
+    coupled = fparams[13] != 0.0 or arrs[22][0] >= 0
     max_depth, dim, n_act, n_hist, relative, episodic, need = (
         iparams[0], iparams[1], iparams[2], iparams[3], iparams[4], iparams[5], iparams[6])
     c_ver, c_r, c_t, c_b, c_off, c_len = cache

@@ -31,6 +31,13 @@ distribution is its non-empty trees' predictions as equally likely outcomes (the
 reference's reading: sampling picks one tree uniformly); its disagreement is the trees'
 population std divided by ``m5_range[o]`` (the output's range), capped at 1. All these keys
 are optional in :meth:`ForestSnapshot.from_dict`: without them every output is C4.5.
+
+Joint effects (``joint`` 1): the state's change is one outcome, predicted by one C4.5 output
+after the termination flag (``joint_output``), whose leaf values are row indices into
+``joint_vectors`` (one row per distinct change vector seen, or next state without
+``relative``); the per-feature outputs then have no trees. A sampled next state is then
+always a change seen together, where per-feature draws combine changes no real step made.
+Both keys are optional (absent: 0 and no rows).
 """
 
 from __future__ import annotations
@@ -77,6 +84,7 @@ _OPTIONAL: dict[str, tuple[Any, int]] = {
     "m5_count": (np.int64, 1),
     "m5_smooth_k": (np.float64, 1),
     "m5_range": (np.float64, 1),
+    "joint_vectors": (np.float64, 2),
 }
 KIND_C45, KIND_M5 = 0, 1
 _INTS = ("dim", "num_actions", "history", "n_trees", "relative", "episodic", "num_experiences")
@@ -131,6 +139,8 @@ class ForestSnapshot:
     m5_count: np.ndarray | None = None
     m5_smooth_k: np.ndarray | None = None
     m5_range: np.ndarray | None = None
+    joint: int = 0  # 1: the state's change is one outcome of output ``joint_output``
+    joint_vectors: np.ndarray | None = None  # (outcomes, dim): each joint outcome's vector
 
     def __post_init__(self) -> None:
         if self.visit_counts is None:
@@ -151,6 +161,7 @@ class ForestSnapshot:
             "m5_count": lambda: np.empty(0, np.int64),
             "m5_smooth_k": lambda: np.zeros(n_out),
             "m5_range": lambda: np.ones(n_out),
+            "joint_vectors": lambda: np.empty((0, self.dim)),
         }
         for k, make in defaults.items():
             if getattr(self, k) is None:
@@ -160,7 +171,12 @@ class ForestSnapshot:
 
     @property
     def n_outputs(self) -> int:
-        return self.dim + 1 + int(self.episodic)
+        return self.dim + 1 + int(self.episodic) + int(self.joint)
+
+    @property
+    def joint_output(self) -> int:
+        """The joint effects' output index, -1 for per-feature outputs."""
+        return self.dim + 1 + int(self.episodic) if self.joint else -1
 
     @property
     def n_inputs(self) -> int:
@@ -194,6 +210,8 @@ class ForestSnapshot:
             self.m5_count,
             self.m5_smooth_k,
             self.m5_range,
+            self.joint_vectors,
+            np.array([self.joint_output], dtype=np.int64),
         )
 
     # -- serialisation --------------------------------------------------------------------
@@ -203,6 +221,7 @@ class ForestSnapshot:
                                                   for k in (*_ARRAYS, *_OPTIONAL)}
         for k in _INTS:
             d[k] = int(getattr(self, k))
+        d["joint"] = int(self.joint)
         return d
 
     @classmethod
@@ -219,6 +238,11 @@ class ForestSnapshot:
             if isinstance(v, bool) or not isinstance(v, int | np.integer):
                 raise ValueError(f"{k} must be an integer, got {type(v).__name__}")
             ints[k] = int(v)
+        joint = d.get("joint", 0)
+        if isinstance(joint, bool) or not isinstance(joint, int | np.integer) or \
+                int(joint) not in (0, 1):
+            raise ValueError(f"joint must be 0 or 1, got {joint!r}")
+        ints["joint"] = int(joint)
         arrs = {k: checked_array(k, d[k], dt, nd) for k, (dt, nd) in _ARRAYS.items()}
         for k, (dt, nd) in _OPTIONAL.items():
             if d.get(k) is not None:
@@ -234,8 +258,9 @@ class ForestSnapshot:
             return "dim, num_actions and n_trees must be >= 1"
         if self.history < 0 or self.num_experiences < 0:
             return "history and num_experiences must be >= 0"
-        if self.relative not in (0, 1) or self.episodic not in (0, 1):
-            return "relative and episodic must be 0 or 1"
+        if self.relative not in (0, 1) or self.episodic not in (0, 1) or \
+                self.joint not in (0, 1):
+            return "relative, episodic and joint must be 0 or 1"
         if self.lows.shape != (self.dim,) or self.highs.shape != (self.dim,):
             return f"lows/highs must have shape ({self.dim},)"
         if not (np.all(np.isfinite(self.lows)) and np.all(np.isfinite(self.highs))):
@@ -342,6 +367,32 @@ class ForestSnapshot:
             return "an M5 output must have no C4.5 trees (tree_root -1)"
         if np.any(self.m5_root[~is_m5] >= 0):
             return "a C4.5 output must have no M5 trees (m5_root -1)"
+        return self._joint_problem()
+
+    def _joint_problem(self) -> str | None:
+        jv = self.joint_vectors
+        if jv.ndim != 2 or jv.shape[1] != self.dim or not np.all(np.isfinite(jv)):
+            return f"joint_vectors must be finite with shape (k, {self.dim})"
+        if not self.joint:
+            return None if jv.shape[0] == 0 else "joint_vectors given without joint = 1"
+        jo = self.joint_output
+        if self.output_kind[jo] != KIND_C45:
+            return "the joint output must be C4.5"
+        if np.any(self.tree_root[: self.dim] >= 0) or np.any(self.m5_root[: self.dim] >= 0):
+            return "with joint = 1 the per-feature outputs must have no trees"
+        # Each tree's nodes are contiguous (preorder, trees one after another).
+        starts = np.sort(self.tree_root[self.tree_root >= 0].ravel())
+        ends = dict(zip(starts.tolist(), [*starts[1:].tolist(), self.node_leaf.size],
+                        strict=True))
+        for root in self.tree_root[jo]:
+            if root < 0:
+                continue
+            leaves = self.node_leaf[root: ends[int(root)]]
+            for lf in leaves[leaves >= 0]:
+                v = self.leaf_values[self.leaf_start[lf]: self.leaf_start[lf + 1]]
+                if np.any((v != np.rint(v)) | (v < 0) | (v >= jv.shape[0])):
+                    return f"joint outcomes must be row indices 0..{jv.shape[0] - 1} of " \
+                           "joint_vectors"
         return None
 
     # -- inference (Python entry points over the jitted core) ------------------------------
@@ -361,7 +412,21 @@ class ForestSnapshot:
         buf_p = np.empty(cap)
         values, probs = [], []
         dis_sum = 0.0
-        for f in range(self.dim):
+        if self.joint:
+            k, dis = output_distribution(arrs, self.joint_output, x, buf_v, buf_p)
+            # The same disagreement for each feature, so sums and means keep their scale.
+            dis_sum += dis * self.dim
+            rows = self.joint_vectors[buf_v[:k].astype(np.int64)]
+            for f in range(self.dim):
+                if k == 0:
+                    values.append(np.array([s[f]]))
+                    probs.append(np.array([1.0]))
+                    continue
+                v = rows[:, f] + (s[f] if self.relative else 0.0)
+                uniq, inv = np.unique(v, return_inverse=True)
+                values.append(uniq)
+                probs.append(np.bincount(inv, weights=buf_p[:k], minlength=uniq.size))
+        for f in range(self.dim if self.joint else 0, self.dim):  # per-feature outputs
             k, dis = output_distribution(arrs, f, x, buf_v, buf_p)
             dis_sum += dis
             if k == 0:  # no data: the feature stays put
@@ -379,7 +444,8 @@ class ForestSnapshot:
             k, dis_t = output_distribution(arrs, self.dim + 1, x, buf_v, buf_p)
             term = float(min(max(buf_v[:k] @ buf_p[:k], 0.0), 1.0)) if k else 0.0
         dis_sum += dis_t
-        return Prediction(values, probs, reward, term, dis_sum, 1.0 - dis_sum / self.n_outputs)
+        n_measures = self.dim + 1 + int(self.episodic)
+        return Prediction(values, probs, reward, term, dis_sum, 1.0 - dis_sum / n_measures)
 
     def novelty(self, state: Any, action: int) -> float:
         """L1 distance (each feature over its range) to the nearest real state where
@@ -631,6 +697,16 @@ def sample_core(arrs, state, x, dim, relative, episodic, out, buf_v, buf_p):
         p, _ = output_mean(arrs, dim + 1, x, buf_v, buf_p, np.nan)
         if not np.isnan(p):  # no data: no draw, so the generator's stream is as it was
             term = np.random.random() < p
+    joint = arrs[22][0]
+    if joint >= 0:  # one draw of the whole change
+        n, _ = output_distribution(arrs, joint, x, buf_v, buf_p)
+        if n == 0:
+            out[:] = state
+        else:
+            row = arrs[21][int(_draw(buf_v, buf_p, n))]
+            for f in range(dim):
+                out[f] = state[f] + row[f] if relative else row[f]
+        return reward, term
     for f in range(dim):
         n, _ = output_distribution(arrs, f, x, buf_v, buf_p)
         if n == 0:

@@ -16,6 +16,12 @@ by the output's range. ``smooth_k`` (default 0, no smoothing, as the reference; 
 better, docs/m5.md) goes to every M5 tree. ``leaf_shrink`` k (default 0, the reference's raw
 leaf counts) shrinks every C4.5 leaf's distribution towards its ancestors'
 (:func:`~services.learner.texplore.c45.shrunk_leaf_distributions`).
+
+``joint=True`` (discrete features only) learns the state's change as one outcome: one C4.5
+forest after the termination one, whose classes are the distinct change vectors seen (next
+states without ``relative``), in place of the per-feature forests. The reference factors
+the change per feature, which on many correlated features (Light World's twelve light
+sensors move together with the agent) combines changes no real step makes.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from shared.snapshots.forest import (
 from shared.transition import Transition
 
 MERGE_FRACTION = 1e-4  # outcomes closer than this fraction of the output's range merge
+JOINT_TOL = 0.25  # joint outcomes are row indices: integers never merge
 M5_MODES = ("auto", "none", "all")
 
 
@@ -102,6 +109,7 @@ class TexploreModel:
         continuous_reward: bool = False,
         smooth_k: float = 0.0,
         leaf_shrink: float = 0.0,
+        joint: bool = False,
     ) -> None:
         if history < 0:
             raise ValueError(f"history must be >= 0, got {history}")
@@ -115,6 +123,13 @@ class TexploreModel:
         if not leaf_shrink >= 0:
             raise ValueError(f"leaf_shrink must be >= 0, got {leaf_shrink}")
         self.leaf_shrink = float(leaf_shrink)
+        continuous = [f.name for f in spec.features if not f.discrete]
+        if joint and (continuous or m5 == "all"):
+            raise ValueError("joint effects need discrete features learned by C4.5; "
+                             + (f"{', '.join(continuous)} are continuous (discretise them "
+                                "with the env option bins=N)" if continuous else
+                                "m5 = \"all\" regresses them"))
+        self.joint = bool(joint)
         self.spec = spec
         self.n_trees = n_trees
         self.skip_prob = skip_prob
@@ -134,14 +149,18 @@ class TexploreModel:
                                                                              1e-9)]
         if spec.episodic:
             tols.append(MERGE_FRACTION)
+        if self.joint:
+            tols.append(JOINT_TOL)
         self._tols = np.array(tols)
         self.kinds = np.array(
             [KIND_M5 if self.m5 == "all" or (self.m5 == "auto" and not f.discrete) else KIND_C45
              for f in spec.features]
             + [KIND_M5 if self.continuous_reward else KIND_C45]
-            + ([KIND_C45] if spec.episodic else []), dtype=np.int8)
+            + ([KIND_C45] if spec.episodic else []) + ([KIND_C45] if self.joint else []),
+            dtype=np.int8)
         self._ranges = np.array(ranges + [max(spec.reward_range, 1e-9)]
-                                + ([1.0] if spec.episodic else []))
+                                + ([1.0] if spec.episodic else [])
+                                + ([1.0] if self.joint else []))
         seeds = np.random.SeedSequence(self.seed).spawn(len(tols))
         self.forests: list[Any] = [
             M5Output(self.n_trees, self.skip_prob, self.bag_prob, rng_, sq, self.smooth_k)
@@ -157,6 +176,9 @@ class TexploreModel:
         # per action: state bytes -> [state, times the action was taken there]
         self._visits: list[dict[bytes, list[Any]]] = [{} for _ in range(self.num_actions)]
         self._flat_cache: dict[int, tuple[Any, tuple[np.ndarray, ...], dict[int, int]]] = {}
+        # Joint effects: each distinct change vector's row, in order of first arrival.
+        self._joint_rows: dict[bytes, int] = {}
+        self._joint_vectors: list[np.ndarray] = []
         self.version = 0
 
     # -- learning -------------------------------------------------------------------------
@@ -192,11 +214,9 @@ class TexploreModel:
         self._x[i] = encode_input(s, a, h, self.num_actions, self.history)
         self._n += 1
         x = self._x
-        outputs = list(s2 - s if self.relative else s2) + [float(t.r)]
-        if self.spec.episodic:
-            outputs.append(1.0 if t.terminal else 0.0)
-        for forest, value in zip(self.forests, outputs, strict=True):
-            forest.add(i, float(value), x)
+        for o, value in enumerate(self._outputs(s, float(t.r), s2, bool(t.terminal))):
+            if value is not None:
+                self.forests[o].add(i, value, x)
         for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
                         (s, a, float(t.r), s2, bool(t.terminal), h), strict=True):
             self._raw[k].append(v)
@@ -205,6 +225,21 @@ class TexploreModel:
             ended = t.terminal or t.truncated  # the next episode starts with no history
             self._recent = [] if ended else [a, *self._recent][: self.history]
         self.version += 1
+
+    def _outputs(self, s: np.ndarray, r: float, s2: np.ndarray, terminal: bool
+                 ) -> list[float | None]:
+        """Each forest's target for one experience (None: that forest is not trained)."""
+        change = s2 - s if self.relative else s2
+        if not self.joint:
+            features: list[float | None] = [float(v) for v in change]
+            return features + [r] + ([float(terminal)] if self.spec.episodic else [])
+        key = np.round(change + 0.0, 9).tobytes()
+        row = self._joint_rows.get(key)
+        if row is None:
+            row = self._joint_rows[key] = len(self._joint_vectors)
+            self._joint_vectors.append(change.copy())
+        return [None] * self.dim + [r] + ([float(terminal)] if self.spec.episodic else []) \
+            + [float(row)]
 
     def _count_visit(self, a: int, s: np.ndarray, r: float, terminal: bool) -> None:
         """Per action and distinct real state: [state, count, reward sum, terminations]."""
@@ -220,7 +255,21 @@ class TexploreModel:
         x = encode_input(s, int(action), np.asarray(history, dtype=np.int64), self.num_actions,
                          self.history)
         values, probs, dis = [], [], []
-        for f in range(self.dim):
+        if self.joint:
+            jo = len(self.forests) - 1
+            pred = _distribution(self.forests[jo], x)
+            dis += [_disagreement(self.forests[jo], x)] * self.dim
+            rows = np.array(self._joint_vectors).reshape(-1, self.dim)
+            for f in range(self.dim):
+                if pred is None:
+                    values.append(np.array([s[f]]))
+                    probs.append(np.array([1.0]))
+                    continue
+                v = rows[pred[0].astype(np.int64), f] + (s[f] if self.relative else 0.0)
+                uniq, inv = np.unique(v, return_inverse=True)
+                values.append(uniq)
+                probs.append(np.bincount(inv, weights=pred[1], minlength=uniq.size))
+        for f in range(self.dim if self.joint else 0, self.dim):  # per-feature forests
             pred = _distribution(self.forests[f], x)
             dis.append(_disagreement(self.forests[f], x))
             if pred is None:
@@ -373,6 +422,8 @@ class TexploreModel:
             m5_left=m5cat(2, np.int32), m5_right=m5cat(3, np.int32),
             m5_coef=m5cat(4, np.float64), m5_count=m5cat(5, np.int64),
             m5_smooth_k=np.full(n_out, self.smooth_k), m5_range=self._ranges.copy(),
+            joint=int(self.joint),
+            joint_vectors=np.array(self._joint_vectors, dtype=np.float64).reshape(-1, self.dim),
         )
 
     # -- checkpoints ----------------------------------------------------------------------
@@ -395,7 +446,7 @@ class TexploreModel:
             "n_trees": self.n_trees, "skip_prob": float(self.skip_prob),
             "bag_prob": float(self.bag_prob), "relative": int(self.relative),
             "history": self.history, "seed": self.seed, "dim": self.dim,
-            "num_actions": self.num_actions,
+            "num_actions": self.num_actions, "joint": int(self.joint),
             "s": np.array(raw["s"]).reshape(n, self.dim),
             "a": np.array(raw["a"], dtype=np.int64),
             "r": np.array(raw["r"], dtype=np.float64),
@@ -411,8 +462,8 @@ class TexploreModel:
         }
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
-        for k in ("n_trees", "relative", "history", "dim", "num_actions"):
-            if int(d[k]) != int(getattr(self, k)):
+        for k in ("n_trees", "relative", "history", "dim", "num_actions", "joint"):
+            if int(d.get(k, 0)) != int(getattr(self, k)):
                 raise ValueError(f"checkpoint {k}={d[k]} does not match this model's "
                                  f"{getattr(self, k)}")
         kinds = np.asarray(d.get("output_kind", np.zeros(len(self.forests), np.int8)))
@@ -436,12 +487,13 @@ class TexploreModel:
                 self._raw[k].append(v)
             self._count_visit(int(a[i]), s[i].copy(), float(r[i]), bool(term[i]))
         self._n = n
-        outs = [s2[:, f] - s[:, f] if self.relative else s2[:, f] for f in range(self.dim)]
-        outs.append(r.astype(np.float64))
-        if self.spec.episodic:
-            outs.append(term.astype(np.float64))
+        # Targets in arrival order, so joint outcomes get their rows back in the same order.
+        targets = [self._outputs(s[i], float(r[i]), s2[i], bool(term[i])) for i in range(n)]
         x = self._x[: max(n, 1)]
-        for o, (forest, values) in enumerate(zip(self.forests, outs, strict=True)):
+        for o, forest in enumerate(self.forests):
+            if n and targets[0][o] is None:
+                continue  # an untrained per-feature forest (joint effects)
+            values = np.array([tg[o] for tg in targets], dtype=np.float64)
             rows = [np.nonzero(member[:, o, t])[0].tolist() for t in range(self.n_trees)]
             forest.refit(x, values, rows)
         states = json.loads(np.asarray(d["rng_states"], dtype=np.uint8).tobytes().decode())
