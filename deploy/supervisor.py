@@ -465,6 +465,13 @@ def run_from_args(args: argparse.Namespace) -> int:
         from services.env.sdk import read_seeds
 
         read_seeds(config.env.seeds_file, env.spec)
+    if agent == "texplore":  # the learner's options against this env, before any process
+        from services.learner.texplore_agent import TexploreAgent
+
+        try:
+            TexploreAgent(env.spec, config.learner)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     if config.planner.algorithm == "value_iteration" and AGENT_PLANNERS[agent]:
         from services.planner.cores import check_tabular_options, parse_vi_options
         from services.planner.forest_table import check_tabulable

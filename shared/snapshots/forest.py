@@ -381,9 +381,8 @@ class ForestSnapshot:
         if np.any(self.tree_root[: self.dim] >= 0) or np.any(self.m5_root[: self.dim] >= 0):
             return "with joint = 1 the per-feature outputs must have no trees"
         # Each tree's nodes are contiguous (preorder, trees one after another).
-        starts = np.sort(self.tree_root[self.tree_root >= 0].ravel())
-        ends = dict(zip(starts.tolist(), [*starts[1:].tolist(), self.node_leaf.size],
-                        strict=True))
+        starts = np.sort(self.tree_root[self.tree_root >= 0].ravel()).tolist()
+        ends = dict(zip(starts, [*starts[1:], self.node_leaf.size], strict=False))
         for root in self.tree_root[jo]:
             if root < 0:
                 continue

@@ -90,13 +90,23 @@ def test_texplore_planned_by_value_iteration_in_both_modes(processes: Processes,
             assert actor.get("budget_timeouts", 0) == 0, actor
 
 
+def test_joint_effects_through_the_whole_system(processes: Processes, tmp_path: Path) -> None:
+    config = tmp_path / "joint.toml"
+    config.write_text("[learner.options]\njoint = true\n")
+    metrics = _run(processes, tmp_path, "--config", str(config), "--rollouts", "50")
+    assert metrics["planner"]["updates"] >= 50 * metrics["actor"]["ticks"]
+    assert metrics["actor"]["fallback_actions"] == 0
+
+
 @pytest.mark.parametrize("agent, env, config, said", [
     ("texplore", "mountaincar", '[planner]\nalgorithm = "value_iteration"\n', "bins=N"),
     ("texplore", "taxi", '[planner]\nalgorithm = "value_iteration"\n\n[planner.options]\n'
      'rollouts = 5\n', "allowed: ee_noop"),
     ("rmax", "taxi", '[planner.options]\nexploration = "ee"\n', "R-Max"),
+    ("texplore", "mountaincar", '[learner.options]\njoint = true\n', "bins=N"),
+    ("texplore", "taxi", '[learner.options]\nleaf_shrink = -1\n', "leaf_shrink"),
 ])
-def test_value_iteration_settings_it_cannot_plan_are_refused_before_starting(
+def test_settings_the_agent_cannot_use_are_refused_before_starting(
         processes: Processes, tmp_path: Path, agent: str, env: str, config: str,
         said: str) -> None:
     path = tmp_path / "vi.toml"

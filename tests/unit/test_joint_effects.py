@@ -103,6 +103,8 @@ def test_value_iteration_table_rows_are_the_joint_outcomes() -> None:
 
 
 def test_snapshot_rejects_bad_joint_data() -> None:
+    empty = TexploreModel(SPEC, joint=True).snapshot()  # before any experience
+    assert ForestSnapshot.from_dict(empty.to_dict()).joint_vectors.shape == (0, SPEC.dim)
     good = trained(joint=True).snapshot().to_dict()
     ForestSnapshot.from_dict(good)
     bad = dict(good, joint_vectors=good["joint_vectors"][:1])  # outcomes beyond its rows
