@@ -82,11 +82,18 @@ def test_the_example_configs_load_and_their_planner_options_parse() -> None:
     from services.planner.cores import parse_vi_options
     from services.planner.uct_core import parse_options
 
+    from deploy.supervisor import planner_algorithm
+    from services.env.registry import make_env
+    from services.learner.texplore_agent import TexploreAgent
+
     examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))
-    assert len(examples) >= 2
+    assert len(examples) >= 3
     for path in examples:
         config = load(str(path))
-        parse = parse_vi_options if config.planner.algorithm == "value_iteration" else (
-            parse_options)
-        if config.run.agent == "texplore":
-            parse(config.planner.options)
+        if config.run.agent != "texplore":
+            continue
+        parse = parse_vi_options if planner_algorithm(config, "texplore") == \
+            "value_iteration" else parse_options
+        parse(config.planner.options)
+        env = make_env(config.env.name, config.env.options, 0)
+        TexploreAgent(env.spec, config.learner)  # the learner's options suit the env
