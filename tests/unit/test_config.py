@@ -79,12 +79,11 @@ def test_the_mountain_car_example_builds_its_agent() -> None:
 
 
 def test_the_example_configs_load_and_their_planner_options_parse() -> None:
-    from services.planner.cores import parse_vi_options
-    from services.planner.uct_core import parse_options
-
     from deploy.supervisor import planner_algorithm
     from services.env.registry import make_env
     from services.learner.texplore_agent import TexploreAgent
+    from services.planner.cores import parse_vi_options
+    from services.planner.uct_core import parse_options
 
     examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))
     assert len(examples) >= 3
