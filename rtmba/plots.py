@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import re
 import sys
@@ -114,16 +115,29 @@ def run_variant(env: str, conf: dict) -> str:
 def run_mode(conf: dict) -> str:
     """How a run planned, from its config: ``K <n>`` budgeted, ``<rate> Hz`` real time,
     "" if its config does not say; TEXPLORE planning by value iteration is ``VI``
-    (budgeted, one solve per action) or ``<rate> Hz, VI``."""
+    (budgeted, one solve per action) or ``<rate> Hz, VI``; then TEXPLORE's exploration
+    when not greedy (``VANIR``, ``EE``, ``epsilon``) and ``joint`` for a model of joint
+    effects, so runs that differ in those are curves of their own."""
     actor = conf.get("actor", {})
+    texplore = conf.get("run", {}).get("agent") == "texplore"
     # TEXPLORE solving its forest by value iteration is another planner than its UCT.
-    solved = (conf.get("run", {}).get("agent") == "texplore"
-              and conf.get("planner", {}).get("algorithm") == "value_iteration")
+    solved = texplore and conf.get("planner", {}).get("algorithm") == "value_iteration"
     if actor.get("rollouts"):
-        return "VI" if solved else f"K {int(actor['rollouts'])}"
-    if actor.get("rate_hz"):
-        return f"{float(actor['rate_hz']):g} Hz" + (", VI" if solved else "")
-    return ""
+        mode = "VI" if solved else f"K {int(actor['rollouts'])}"
+    elif actor.get("rate_hz"):
+        mode = f"{float(actor['rate_hz']):g} Hz" + (", VI" if solved else "")
+    else:
+        return ""
+    if texplore:
+        kind = str(conf.get("planner", {}).get("options", {}).get("exploration", "greedy"))
+        if kind != "greedy":
+            mode += ", " + EXPLORATION_LABELS.get(kind, kind)
+        if not _off(str(conf.get("learner", {}).get("options", {}).get("joint", "false"))):
+            mode += ", joint"
+    return mode
+
+
+EXPLORATION_LABELS = {"vanir": "VANIR", "ee": "EE"}
 
 
 # -- run directories ---------------------------------------------------------------------
@@ -143,12 +157,42 @@ def read_run_dir(path: Path) -> Run | None:
         variant, mode = run_variant(env, conf), run_mode(conf)
     except (tomllib.TOMLDecodeError, KeyError, ValueError, TypeError):
         return None
+    per_step = step_rewards(path) if continuing(env, conf) else None
+    if per_step:  # a continuing task's curve is per step, as the reference's rows are
+        return Run(agent, env, seed, per_step, [1] * len(per_step), [0.0] * len(per_step),
+                   variant, mode)
     rewards, steps, wall = [], [], []
     for row in read_episode_rows(eps):
         rewards.append(row[0])
         steps.append(row[1])
         wall.append(row[2])
     return Run(agent, env, seed, rewards, steps, wall, variant, mode)
+
+
+def continuing(env: str, conf: dict) -> bool:
+    """Whether the run's env is a continuing task (its description says not episodic)."""
+    from services.env.registry import make_env
+
+    try:
+        spec = make_env(env, conf.get("env", {}).get("options") or None, 0).spec
+    except Exception:  # noqa: BLE001 - an env this machine cannot build: treat as episodic
+        return False
+    return not spec.episodic
+
+
+def step_rewards(path: Path) -> list[float] | None:
+    """Every step's reward of a run directory: an in-process run's result.json, or the
+    actor's experience log of a bus run; None if it has neither."""
+    from services.actor.experience_log import read_log
+
+    result = path / "result.json"
+    try:
+        if result.exists():
+            return [float(r) for r in json.loads(result.read_text())["rewards"]]
+        logs = sorted((path / "state").glob("actor-*/experiences.log"))
+        return [float(rec["r"]) for rec in read_log(logs[0])] if logs else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def read_episode_rows(path: Path) -> list[tuple[float, int, float]]:

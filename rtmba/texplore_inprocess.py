@@ -184,12 +184,20 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
             out.writerow([i + 1, ret, n, round(end - last_end, 3), int(term), total])
             last_end = end
     opts = "".join(f"{k} = {json.dumps(v)}\n" for k, v in env_opts.items())
-    # The history goes where a bus run keeps it, so the run is named by its settings.
-    history = (f"\n[learner.options]\nhistory = {cfg.history}\n"
-               f"\n[planner.options]\nhistory = {cfg.history}\n") if cfg.history else ""
+    # History, exploration and joint effects go where a bus run keeps them, so the run is
+    # named by its settings.
+    learner = ([f"history = {cfg.history}"] if cfg.history else []) + (
+        ["joint = true"] if cfg.joint else [])
+    kind = ("vanir" if cfg.variance or cfg.novelty else "ee" if cfg.ee_visits else
+            "epsilon" if cfg.epsilon else "")
+    planner = ([f"history = {cfg.history}"] if cfg.history else []) + (
+        [f'exploration = "{kind}"'] if kind else [])
+    tables = "".join(f"\n[{name}]\n" + "".join(f"{line}\n" for line in lines)
+                     for name, lines in (("learner.options", learner),
+                                         ("planner.options", planner)) if lines)
     (path / "config.toml").write_text(
         f'[run]\nagent = "texplore"\nseed = {res.seed}\n\n[env]\nname = "{env_name}"\n'
-        + (f"\n[env.options]\n{opts}" if opts else "") + history
+        + (f"\n[env.options]\n{opts}" if opts else "") + tables
         + (f'\n[planner]\nalgorithm = "{cfg.planner}"\n' if cfg.planner != "uct" else "")
         + f"\n[actor]\nrollouts = {cfg.rollouts}\n")
     (path / "result.json").write_text(json.dumps(

@@ -10,12 +10,37 @@ from __future__ import annotations
 import struct
 import threading
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from shared.codec import DecodeError, decode, encode
 
 _LEN = struct.Struct("<I")
+
+
+def _records(data: bytes) -> Iterator[tuple[int, int, dict[str, Any]]]:
+    """(start, end, record) of each whole record in order, up to the first one cut short
+    by a crash, unreadable or out of sequence."""
+    pos = seq = 0
+    while pos + _LEN.size <= len(data):
+        (size,) = _LEN.unpack_from(data, pos)
+        end = pos + _LEN.size + size
+        if end > len(data):
+            return
+        try:
+            record = decode(data[pos + _LEN.size:end])
+        except DecodeError:
+            return
+        if not isinstance(record, dict) or record.get("seq") != seq:
+            return
+        yield pos, end, record
+        pos, seq = end, seq + 1
+
+
+def read_log(path: Path) -> list[dict[str, Any]]:
+    """Every whole record of a log file, read only (for reports of a finished run)."""
+    return [record for _, _, record in _records(path.read_bytes())] if path.exists() else []
 
 
 class ExperienceLog:
@@ -41,18 +66,8 @@ class ExperienceLog:
             return
         data = self.path.read_bytes()
         pos = 0
-        while pos + _LEN.size <= len(data):
-            (size,) = _LEN.unpack_from(data, pos)
-            end = pos + _LEN.size + size
-            if end > len(data):
-                break  # a record cut short by a crash
-            try:
-                record = decode(data[pos + _LEN.size:end])
-            except DecodeError:
-                break
-            if record.get("seq") != len(self._offsets):
-                break
-            self._offsets.append(pos)
+        for start, end, record in _records(data):
+            self._offsets.append(start)
             self._memory.append(record)
             pos = end
         self._count = len(self._offsets)

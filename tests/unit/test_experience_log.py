@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from services.actor.experience_log import ExperienceLog
+from services.actor.experience_log import ExperienceLog, read_log
 
 
 def rec(i: int) -> dict:
@@ -37,3 +37,17 @@ def test_reopen_continues_and_drops_a_torn_tail(tmp_path: Path) -> None:
     again.append(rec(10))
     assert [r["seq"] for r in again.range(0, 10)] == list(range(11))
     again.close()
+
+
+def test_read_log_reads_a_finished_run_without_touching_it(tmp_path: Path) -> None:
+    path = tmp_path / "x.log"
+    log = ExperienceLog(path)
+    for i in range(5):
+        log.append(rec(i))
+    log.close()
+    with path.open("ab") as fh:
+        fh.write(b"\x40\x00\x00\x00partial")
+    size = path.stat().st_size
+    assert [r["seq"] for r in read_log(path)] == [0, 1, 2, 3, 4]
+    assert path.stat().st_size == size  # the torn tail is left where it is
+    assert read_log(tmp_path / "absent.log") == []

@@ -119,6 +119,19 @@ def test_texplore_solving_its_forest_is_a_mode_of_its_own() -> None:
     assert run_mode({**rmax, "actor": {"rollouts": 1}}) == "K 1"
 
 
+def test_texplore_exploration_and_joint_effects_name_the_mode() -> None:
+    base = {"run": {"agent": "texplore"}, "actor": {"rate_hz": 10.0}}
+    assert run_mode(base) == "10 Hz"
+    vanir = {**base, "planner": {"options": {"exploration": "vanir"}},
+             "learner": {"options": {"joint": True}}}
+    assert run_mode(vanir) == "10 Hz, VANIR, joint"
+    assert run_mode({**base, "planner": {"algorithm": "value_iteration",
+                                         "options": {"exploration": "ee"}},
+                     "actor": {"rollouts": 1}}) == "VI, EE"
+    # Another agent's planner options are not TEXPLORE's exploration.
+    assert run_mode({**vanir, "run": {"agent": "rmax"}}) == "10 Hz"
+
+
 def test_runs_planned_another_way_are_curves_of_their_own(tmp_path: Path) -> None:
     fast = read_run_dir(_run_dir(tmp_path / "f", '\n[actor]\nrate_hz = 10.0\n'))
     budget = read_run_dir(_run_dir(tmp_path / "k", '\n[actor]\nrollouts = 300\n'))
@@ -129,3 +142,26 @@ def test_runs_planned_another_way_are_curves_of_their_own(tmp_path: Path) -> Non
     assert "texplore, K 300 (1 seeds)" in _last_labels
     # The reference run of these settings is drawn once, not once per curve.
     assert sum("reference C++" in label for label in _last_labels) == 1
+
+
+def test_a_continuing_task_is_read_per_step(tmp_path: Path) -> None:
+    from services.actor.experience_log import ExperienceLog
+
+    run = tmp_path / "bus"
+    run.mkdir()
+    (run / "config.toml").write_text(
+        '[run]\nagent = "texplore"\nseed = 2\n\n[env]\nname = "lightworld"\n'
+        '\n[actor]\nrate_hz = 10.0\n')
+    # Light World never ends: the whole run is one unfinished "episode" in episodes.csv.
+    (run / "episodes.csv").write_text("episode,reward,steps,wall_s,terminal,total_steps\n")
+    log = ExperienceLog(run / "state" / "actor-actor0" / "experiences.log")
+    rewards = [10.0 if i in (40, 90) else 0.0 for i in range(120)]
+    for i, r in enumerate(rewards):
+        log.append({"seq": i, "episode": 0, "step": i, "s": [0.0], "a": 0, "r": r,
+                    "s2": [0.0], "terminal": False, "truncated": False})
+    log.close()
+    got = read_run_dir(run)
+    assert got is not None and got.rewards == rewards and got.steps == [1] * 120
+    # An episodic task keeps its episodes.
+    car = read_run_dir(_run_dir(tmp_path / "car", ""))
+    assert car is not None and car.steps == [50 + i for i in range(1, 13)]

@@ -40,3 +40,10 @@ def test_out_writes_run_dirs_that_plot_and_summary_read(tmp_path: Path, capsys) 
         assert all(w >= 0 for w in got.wall_s)  # each episode's own duration
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert len(last["cumulative"]) == 2
+
+
+def test_run_dirs_name_their_exploration_and_joint_effects(tmp_path: Path) -> None:
+    main(["--env", "fourrooms", "--steps", "40", "--rollouts", "3", "--seeds", "1",
+          "--variance", "1", "--novelty", "3", "--joint", "--out", str(tmp_path)])
+    got = read_run_dir(tmp_path / "seed1")
+    assert got is not None and got.mode == "K 3, VANIR, joint"
