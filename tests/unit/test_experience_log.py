@@ -24,14 +24,19 @@ def test_range_from_memory_and_from_disk(tmp_path: Path) -> None:
     log.close()
 
 
-def test_reopen_continues_and_drops_a_torn_tail(tmp_path: Path) -> None:
-    path = tmp_path / "x.log"
+def torn_log(path: Path, n: int) -> Path:
+    """A log of ``n`` records and then one cut short by a crash."""
     log = ExperienceLog(path)
-    for i in range(10):
+    for i in range(n):
         log.append(rec(i))
     log.close()
     with path.open("ab") as fh:
-        fh.write(b"\x40\x00\x00\x00partial")  # a record cut short by a crash
+        fh.write(b"\x40\x00\x00\x00partial")
+    return path
+
+
+def test_reopen_continues_and_drops_a_torn_tail(tmp_path: Path) -> None:
+    path = torn_log(tmp_path / "x.log", 10)
     again = ExperienceLog(path)
     assert again.next_seq == 10
     again.append(rec(10))
@@ -40,13 +45,7 @@ def test_reopen_continues_and_drops_a_torn_tail(tmp_path: Path) -> None:
 
 
 def test_read_log_reads_a_finished_run_without_touching_it(tmp_path: Path) -> None:
-    path = tmp_path / "x.log"
-    log = ExperienceLog(path)
-    for i in range(5):
-        log.append(rec(i))
-    log.close()
-    with path.open("ab") as fh:
-        fh.write(b"\x40\x00\x00\x00partial")
+    path = torn_log(tmp_path / "x.log", 5)
     size = path.stat().st_size
     assert [r["seq"] for r in read_log(path)] == [0, 1, 2, 3, 4]
     assert path.stat().st_size == size  # the torn tail is left where it is
