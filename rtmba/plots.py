@@ -70,11 +70,14 @@ def load_reference(ref_dir: Path = REFERENCE_DIR) -> Reference:
         agent, env, variant, seed = m.group(1), m.group(2), m.group(3) or "", int(m.group(4))
         with path.open() as fh:
             rows = list(csv.DictReader(fh))
-        if not rows or "episode" not in rows[0]:
+        if not rows or ("episode" not in rows[0] and "step" not in rows[0]):
             continue
-        # Steps are usable for the cumulative panel only if every episode has them.
-        steps = [int(r["steps"]) if r["steps"] and r["steps_estimated"] == "0" else 0
-                 for r in rows]
+        if "episode" in rows[0]:
+            # Steps are usable for the cumulative panel only if every episode has them.
+            steps = [int(r["steps"]) if r["steps"] and r["steps_estimated"] == "0" else 0
+                     for r in rows]
+        else:  # a continuing task: one row per step, as our runs of it are read
+            steps = [1] * len(rows)
         ref.curves.setdefault((env, agent, variant), []).append(
             Run(agent, env, seed, [float(r["reward"]) for r in rows], steps,
                 [float(r["wall_s"] or 0) for r in rows], variant))
@@ -94,8 +97,9 @@ def _off(value: object) -> bool:
 def run_variant(env: str, conf: dict) -> str:
     """A run's settings as a reference-curve suffix ("" = the reference's defaults): bins N
     is ``nstates<N>``, the car is always ``random`` targets (``-lag`` with its brake lag),
-    a delay d is ``delay<d>`` (``-hist<k>`` with a k-action history). Any other env option
-    is kept in the name, which then matches no reference run."""
+    a delay d is ``delay<d>`` (``-hist<k>`` with a k-action history), TEXPLORE-VANIR
+    ``v<v>n<n>``. Any other env option is kept in the name, which then matches no
+    reference run."""
     opts = {str(k).lower(): v for k, v in conf.get("env", {}).get("options", {}).items()}
     hints = not _off(opts.pop("hints", "true"))  # the reference always gave its hints
     history = int(conf.get("planner", {}).get("options", {}).get("history", 0) or 0)
@@ -109,6 +113,11 @@ def run_variant(env: str, conf: dict) -> str:
     if delay:
         parts.append(f"delay{delay}" + (f"-hist{history}" if history else ""))
     parts += [f"{k}{v}" for k, v in sorted(opts.items()) if not _off(v)]
+    planner = conf.get("planner", {}).get("options", {})
+    if conf.get("run", {}).get("agent") == "texplore" and planner.get("exploration") == "vanir":
+        # The reference's VANIR run is named by its weights (its -v and -n flags).
+        parts.append(f"v{float(planner.get('variance', 1.0)):g}"
+                     f"n{float(planner.get('novelty', 3.0)):g}")
     return "-".join(parts + ([] if hints else ["nohints"]))
 
 

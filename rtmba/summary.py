@@ -22,6 +22,7 @@ RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s"
                   "mode"]
 
 # The thesis's time-constrained lifetimes L (steps); L < 2 N A for each (ALGORITHMS.md).
+# Light World's is the reference run's length.
 LIFETIMES: dict[str, int] = {
     "taxi": 6_000,
     "fuelworld": 635_376,
@@ -30,6 +31,8 @@ LIFETIMES: dict[str, int] = {
     "tworooms": 408,
     "puddleworld": 3_200,
     "cartpole": 640_000,
+    # Continuing, not in the thesis's list: the steps of the reference's VANIR run.
+    "lightworld": 2_000,
 }
 
 # Window boundaries of the reference figures (Taxi); longer runs continue doubling.

@@ -191,7 +191,8 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
     kind = ("vanir" if cfg.variance or cfg.novelty else "ee" if cfg.ee_visits else
             "epsilon" if cfg.epsilon else "")
     planner = ([f"history = {cfg.history}"] if cfg.history else []) + (
-        [f'exploration = "{kind}"'] if kind else [])
+        [f'exploration = "{kind}"'] if kind else []) + (
+        [f"variance = {cfg.variance}", f"novelty = {cfg.novelty}"] if kind == "vanir" else [])
     tables = "".join(f"\n[{name}]\n" + "".join(f"{line}\n" for line in lines)
                      for name, lines in (("learner.options", learner),
                                          ("planner.options", planner)) if lines)

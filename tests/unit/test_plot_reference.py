@@ -128,6 +128,10 @@ def test_texplore_exploration_and_joint_effects_name_the_mode() -> None:
     assert run_mode({**base, "planner": {"algorithm": "value_iteration",
                                          "options": {"exploration": "ee"}},
                      "actor": {"rollouts": 1}}) == "VI, EE"
+    # VANIR's weights name the run as the reference's VANIR run is named.
+    assert run_variant("lightworld", {**vanir, "planner": {"options": {
+        "exploration": "vanir", "variance": 1.0, "novelty": 3.0}}}) == "v1n3"
+    assert run_variant("lightworld", base) == ""
     # Another agent's planner options are not TEXPLORE's exploration.
     assert run_mode({**vanir, "run": {"agent": "rmax"}}) == "10 Hz"
 
@@ -165,3 +169,9 @@ def test_a_continuing_task_is_read_per_step(tmp_path: Path) -> None:
     # An episodic task keeps its episodes.
     car = read_run_dir(_run_dir(tmp_path / "car", ""))
     assert car is not None and car.steps == [50 + i for i in range(1, 13)]
+
+
+def test_the_reference_continuing_run_is_read_per_step() -> None:
+    (run,) = load_reference().curves[("lightworld", "texplore", "v1n3")]
+    assert len(run.rewards) == len(run.steps) == 2000 and set(run.steps) == {1}
+    assert sum(run.rewards) == 0.0  # its VANIR run never left the first room

@@ -46,4 +46,4 @@ def test_run_dirs_name_their_exploration_and_joint_effects(tmp_path: Path) -> No
     main(["--env", "fourrooms", "--steps", "40", "--rollouts", "3", "--seeds", "1",
           "--variance", "1", "--novelty", "3", "--joint", "--out", str(tmp_path)])
     got = read_run_dir(tmp_path / "seed1")
-    assert got is not None and got.mode == "K 3, VANIR, joint"
+    assert got is not None and got.mode == "K 3, VANIR, joint" and got.variant == "v1n3"
