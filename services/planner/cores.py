@@ -105,6 +105,15 @@ class ValueIterationCore:
         self._updates = 0
         self._dirty = True
         self.sweeps = 0
+        # Explicit exploration on a forest: pairs taken for real as the observations showed
+        # them (state bytes -> per action count), so a pair the agent just tried stops being
+        # optimistic before the model that holds it arrives; the table's counts take the
+        # larger of these and the snapshot's (both count real experience: never too many).
+        self._taken: dict[bytes, np.ndarray] = {}
+        self._raw_table: Any = None  # the forest's table before the exploration adjustments
+        self._seen = np.zeros((0, spec.num_actions))
+        self._explore_dirty = False
+        self.reexplored = 0  # re-solves because a pair was taken
 
     @property
     def updates(self) -> int:
@@ -114,6 +123,7 @@ class ValueIterationCore:
         stats = {"table_states": int(self.q.shape[0])}
         if self._forest is not None:
             stats["clipped_successors"] = self.clipped
+            stats["reexplored"] = self.reexplored
         return stats
 
     def load_model(self, model: dict[str, Any]) -> None:
@@ -149,6 +159,18 @@ class ValueIterationCore:
             return np.full(self.spec.num_actions, self.qmax)
         return self.q[idx]
 
+    def observe_pair(self, state: np.ndarray, action: int) -> None:
+        """The agent took ``action`` in ``state`` (seen in the observations)."""
+        if self._forest is None or self.options["ee_visits"] <= 0:
+            return
+        s = np.asarray(state, dtype=np.float64)
+        counts = self._taken.setdefault((s + 0.0).tobytes(), np.zeros(self.spec.num_actions))
+        counts[action] += 1
+        row = self.model.index_of(s)
+        if row is not None and row < len(self._seen) and \
+                self._seen[row, action] < self.options["ee_visits"] <= counts[action]:
+            self._explore_dirty = True
+
     def step(self, root: np.ndarray | None, root_changed: bool, model_changed: bool,
              budget_s: float, history: tuple[int, ...] = ()) -> PolicyRows | None:
         from services.planner.value_iteration import solve
@@ -157,8 +179,14 @@ class ValueIterationCore:
                 and self.model.index_of(root) is None
                 and self.model.num_states < self.max_states):
             self._dirty = True  # a root the table does not reach yet: list from it too
+        retabulate = self._dirty
+        if self._explore_dirty and not self._dirty and self._raw_table is not None:
+            self._explore()  # the same states: the last values warm-start exactly
+            self._dirty = True
+            self.reexplored += 1
+        self._explore_dirty = False
         if self._dirty:
-            if self._forest is not None:
+            if self._forest is not None and retabulate:
                 self._tabulate(root)
             # States are only ever appended (by the learner, or here as the seeds of the
             # next table), so old rows warm-start new ones.
@@ -190,7 +218,7 @@ class ValueIterationCore:
 
 
     def _tabulate(self, root: np.ndarray | None) -> None:
-        from services.planner.forest_table import explore, tabulate
+        from services.planner.forest_table import tabulate
 
         snap = self._forest
         # The last table's states come first, in their order, so its values warm-start.
@@ -198,11 +226,22 @@ class ValueIterationCore:
         if root is not None:
             parts.append(root[None, :])
         table = tabulate(snap, self.spec, np.vstack(parts), self.max_states)
-        o = self.options
-        ee_reward = self.spec.reward_max if o["ee_reward"] is None else o["ee_reward"]
-        self.model = explore(table.model, snap, o["ee_visits"], ee_reward, o["ee_noop"],
-                             o["exact_k"])
+        self._raw_table = table.model
+        self._explore()
         self.clipped = table.clipped
+
+    def _explore(self) -> None:
+        from services.planner.forest_table import explore
+
+        raw, o = self._raw_table, self.options
+        taken = np.zeros((raw.num_states, self.spec.num_actions))
+        for key, counts in self._taken.items():
+            row = raw.index_of(np.frombuffer(key))
+            if row is not None:
+                taken[row] = counts
+        ee_reward = self.spec.reward_max if o["ee_reward"] is None else o["ee_reward"]
+        self.model, self._seen = explore(raw, self._forest, o["ee_visits"], ee_reward,
+                                         o["ee_noop"], o["exact_k"], taken=taken)
 
 
 def make_core(spec: EnvSpec, cfg: PlannerConfig,

@@ -212,7 +212,8 @@ def tabulate(snap: ForestSnapshot, spec: EnvSpec, seeds: np.ndarray,
 
 
 def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward: float,
-            ee_noop: float, exact_k: float | None) -> TabularModel:
+            ee_noop: float, exact_k: float | None, taken: np.ndarray | None = None
+            ) -> tuple[TabularModel, np.ndarray]:
     """The table with TEXPLORE's planning adjustments, as UCT applies them per rollout step:
 
     - ``exact_k``: a pair experienced n times plans with the experienced mean reward and
@@ -220,7 +221,11 @@ def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward
       leaves some mass to successors, which are rescaled to keep the row a distribution);
     - explicit exploration: a pair experienced fewer than ``ee_visits`` times in that exact
       state, which the table says leaves the state unchanged with probability at least
-      ``ee_noop``, plans with reward max(predicted, ``ee_reward``).
+      ``ee_noop``, plans with reward max(predicted, ``ee_reward``); ``taken`` (states x
+      actions) are counts seen elsewhere (the planner's own observations), the larger of
+      the two counts decides.
+
+    Returns the adjusted table and the experience counts it used (states x actions).
     """
     na = model.num_actions
     seen = np.zeros((model.num_states, na))
@@ -252,6 +257,7 @@ def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward
                           where=terminal < 1.0 - 1e-9)
         prob = prob * scale[model.trans_src, model.trans_action]
         terminal = blended
+    counted = seen if taken is None else np.maximum(seen, taken)
     if ee_visits > 0:
         stay = np.zeros((model.num_states, na))
         self_loop = model.trans_src == model.trans_dst
@@ -260,7 +266,7 @@ def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward
         # As UCT's gate: the features' chance of staying, whatever the termination.
         alive = 1.0 - model.terminal
         stay = np.divide(stay, alive, out=np.zeros_like(stay), where=alive > 1e-9)
-        untried = (seen < ee_visits) & (stay >= ee_noop - 1e-9)
+        untried = (counted < ee_visits) & (stay >= ee_noop - 1e-9)
         reward = np.where(untried, np.maximum(reward, ee_reward), reward)
     return TabularModel(model.states, model.known, reward, terminal, model.trans_src,
-                        model.trans_action, model.trans_dst, prob)
+                        model.trans_action, model.trans_dst, prob), counted

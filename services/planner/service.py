@@ -11,6 +11,7 @@ import psutil
 from services.actor.service import fetch_description
 from services.planner.action_history import ActionHistory
 from services.planner.cores import make_core
+from services.planner.taken_pairs import TakenPairs
 from shared.config import BusConfig, PlannerConfig
 from shared.messages import ModelSnapshot, Observation, Policy
 from shared.service import ServiceRuntime
@@ -36,6 +37,8 @@ class PlannerService:
         self._root: Observation | None = None
         self._root_history: tuple[int, ...] = ()  # the actions taken before the root
         self._history = ActionHistory(0)
+        self._taken = TakenPairs()
+        self._pairs: list[tuple[np.ndarray, int]] = []  # taken since the loop last looked
         self._root_seen = -1
         self.version = 0
         self.latest: Policy | None = None
@@ -79,6 +82,9 @@ class PlannerService:
 
     def _on_obs(self, obs: Observation) -> None:
         with self._lock:
+            pair = self._taken.observe(obs)
+            if pair is not None:
+                self._pairs.append(pair)
             if self._root is None or obs.seq >= self._root.seq:
                 self._root_history = self._history.observe(obs)
                 self._root = obs
@@ -95,6 +101,7 @@ class PlannerService:
                 progress, self._progress = self._progress, False
                 root_obs, root_history = self._root, self._root_history
                 experience_seq = self.experience_seq
+                pairs, self._pairs = self._pairs, []
             model_changed = False
             if snap is not None:
                 try:
@@ -103,6 +110,10 @@ class PlannerService:
                     self.rt.metrics.inc("models_loaded")
                 except ValueError as exc:
                     self.rt.bus.reject("invalid_model", str(exc), f"model v{snap.version}")
+            observe_pair = getattr(self.core, "observe_pair", None)
+            if observe_pair is not None:
+                for state, action in pairs:
+                    observe_pair(state, action)
             root, root_seq, root_changed = None, -1, False
             if root_obs is not None and not (root_obs.terminated or root_obs.truncated):
                 root = np.asarray(root_obs.state, dtype=np.float64)

@@ -134,7 +134,7 @@ def test_explicit_exploration_raises_untried_no_ops_only(taxi) -> None:
 
     env, snap = taxi
     model = tabulate(snap, env.spec, snap.visit_states, max_states=10_000).model
-    out = explore(model, snap, ee_visits=1, ee_reward=-0.5, ee_noop=0.5, exact_k=None)
+    out, _ = explore(model, snap, ee_visits=1, ee_reward=-0.5, ee_noop=0.5, exact_k=None)
     tried = np.zeros(model.known.shape, dtype=bool)
     for a in range(6):
         for q in range(snap.visit_start[a], snap.visit_start[a + 1]):
@@ -157,7 +157,7 @@ def test_exact_k_blends_what_was_seen_and_keeps_rows_distributions(taxi) -> None
 
     env, snap = taxi
     model = tabulate(snap, env.spec, snap.visit_states, max_states=10_000).model
-    out = explore(model, snap, ee_visits=0, ee_reward=0.0, ee_noop=0.0, exact_k=1.0)
+    out, _ = explore(model, snap, ee_visits=0, ee_reward=0.0, ee_noop=0.0, exact_k=1.0)
     TabularModel.from_dict(out.to_dict())  # terminal + successors still sum to 1
     a = 4  # pickup: seen -10 or -1 where it was taken
     q = snap.visit_start[a]
