@@ -236,8 +236,11 @@ def summarize(runs: Sequence[Run], lifetimes: dict[str, int] | None = None,
         life = None if nominal is None else min(nominal, shortest)
         fewest = min(len(r.rewards) for r in all_runs)
         wins = list(windows) if windows is not None else default_windows(fewest)
+        # A continuing task's runs are read one step an "episode" (rtmba.plots).
+        per_step = all(set(r.steps) == {1} for r in all_runs)
         env_out: dict[str, Any] = {"lifetime": life, "lifetime_nominal": nominal,
                                    "shortest_run_steps": shortest,
+                                   "window_unit": "steps" if per_step else "episodes",
                                    "windows": [window_label(w) for w in wins], "agents": {}}
         for agent, rs in agents.items():
             rs = sorted(rs, key=lambda r: r.seed)
@@ -308,7 +311,8 @@ def render_markdown(summary: dict[str, Any], runs: Sequence[Run],
         head = ["agent", "seeds"]
         if life:
             head.append(f"cumulative reward, steps 1-{life:,}")
-        head += [f"cumulative reward, episodes {w}" for w in e["windows"]]
+        unit = e.get("window_unit", "episodes")
+        head += [f"cumulative reward, {unit} {w}" for w in e["windows"]]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for agent in sorted(e["agents"]):
             a = e["agents"][agent]

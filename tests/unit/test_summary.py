@@ -154,3 +154,15 @@ def test_modes_are_rows_of_their_own(tmp_path: Path) -> None:
     text = (tmp_path / "s.md").read_text()
     assert "| a, 10 Hz (rtmba) | -4.0 |" in text and "| a, K 300 (rtmba) | -8.0 |" in text
     assert text.count("| a (reference) | -9 |") == 2
+
+
+def test_a_continuing_task_read_per_step_has_step_windows() -> None:
+    from rtmba.summary import render_markdown
+
+    per_step = [Run("texplore", "lightworld", s, [0.0] * 30 + [10.0] + [0.0] * 9, [1] * 40,
+                    [0.0] * 40) for s in (1, 2)]
+    s = summarize(per_step, windows=[(1, 20), (21, 40)])
+    assert s["lightworld"]["window_unit"] == "steps"
+    assert s["lightworld"]["agents"]["texplore"]["windows"]["21-40"]["mean"] == 10.0
+    assert "cumulative reward, steps 21-40" in render_markdown(s, per_step)
+    assert summarize(runs(), windows=[(1, 2)])["taxi"]["window_unit"] == "episodes"
