@@ -127,6 +127,10 @@ def test_joint_needs_discrete_features_and_matching_checkpoints() -> None:
     np.testing.assert_array_equal(copy.snapshot().joint_vectors, model.snapshot().joint_vectors)
     with pytest.raises(ValueError, match="joint"):
         TexploreModel(SPEC, seed=0).load_state_dict(model.state_dict())
+    older = trained(joint=False).state_dict()
+    del older["joint"]  # a checkpoint written before joint effects: a factored model
+    with pytest.raises(ValueError, match="joint=0 does not match this model's 1"):
+        TexploreModel(SPEC, seed=0, joint=True).load_state_dict(older)
 
 
 def test_joint_learner_option_is_a_checked_bool() -> None:

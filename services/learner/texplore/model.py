@@ -464,8 +464,8 @@ class TexploreModel:
     def load_state_dict(self, d: dict[str, Any]) -> None:
         for k in ("n_trees", "relative", "history", "dim", "num_actions", "joint"):
             if int(d.get(k, 0)) != int(getattr(self, k)):
-                raise ValueError(f"checkpoint {k}={d[k]} does not match this model's "
-                                 f"{getattr(self, k)}")
+                raise ValueError(f"checkpoint {k}={d.get(k, 0)} does not match this model's "
+                                 f"{int(getattr(self, k))}")
         kinds = np.asarray(d.get("output_kind", np.zeros(len(self.forests), np.int8)))
         if not np.array_equal(kinds, self.kinds):
             raise ValueError(f"checkpoint output kinds {kinds.tolist()} (0 C4.5, 1 M5) do not "
