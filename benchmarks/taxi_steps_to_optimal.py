@@ -9,6 +9,7 @@ Runs TEXPLORE in one process (budgeted, K rollouts per action) and prints one JS
 object per seed, then a summary object.
 
     python benchmarks/taxi_steps_to_optimal.py --seeds 1 2 3 --steps 3000 --ee
+    python benchmarks/taxi_steps_to_optimal.py --ee --planner value_iteration --exact-k 1
 """
 
 from __future__ import annotations
@@ -68,13 +69,18 @@ def main(argv: list[str] | None = None) -> int:
                    help="explicit exploration (TEXPLORE-EE) instead of greedy")
     p.add_argument("--ee-reward", type=float, default=-0.5)
     p.add_argument("--gamma", type=float, default=0.95)
+    p.add_argument("--planner", default="uct", choices=("uct", "value_iteration"),
+                   help="UCT rollouts (K per action) or value iteration on the forest")
+    p.add_argument("--exact-k", type=float, default=None,
+                   help="plan with experienced rewards and terminations, weight n / (n + k)")
     args = p.parse_args(argv)
     if args.steps < 1 or args.rollouts < 1 or args.tail < 1:
         p.error("--steps, --rollouts and --tail must be positive")
     cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, gamma=args.gamma,
                     ee_visits=1 if args.ee else 0,
                     ee_reward=args.ee_reward if args.ee else None,
-                    ee_noop=0.5 if args.ee else 0.0)
+                    ee_noop=0.5 if args.ee else 0.0, planner=args.planner,
+                    exact_k=args.exact_k)
     found = []
     for seed in args.seeds:
         res = run(Taxi(stochastic=False, seed=seed), cfg, seed)
@@ -85,7 +91,9 @@ def main(argv: list[str] | None = None) -> int:
                           "returns": res.returns}), flush=True)
     done = [n for n in found if n is not None]
     print(json.dumps({
-        "exploration": "ee" if args.ee else "greedy", "rollouts": args.rollouts,
+        "exploration": "ee" if args.ee else "greedy", "planner": args.planner,
+        "rollouts": args.rollouts if args.planner == "uct" else None,
+        "exact_k": args.exact_k,
         "steps_to_optimal": found,
         "mean": round(sum(done) / len(done), 1) if done else None,
         "reference": {"flat_rmax": 4151, "factored_rmax": 1839},

@@ -65,6 +65,8 @@ class RunConfig:
 class RunResult:
     seed: int
     rewards: list[float] = field(default_factory=list)
+    states: list[list[float]] = field(default_factory=list)  # each step's state, before acting
+    actions: list[int] = field(default_factory=list)  # each step's action
     returns: list[float] = field(default_factory=list)
     starts: list[list[float]] = field(default_factory=list)  # each episode's first state
     lengths: list[int] = field(default_factory=list)  # each finished episode's steps
@@ -150,6 +152,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
             planner.set_model(model.snapshot(), model.version)
         out.learn_seconds += time.perf_counter() - t0
         out.rewards.append(float(r))
+        out.states.append(s.tolist())
+        out.actions.append(int(a))
         ep_return += r
         ep_steps += 1
         s = s2
@@ -171,7 +175,7 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
                   cfg: RunConfig) -> None:
     """``path/episodes.csv`` and ``config.toml`` as ``rtmba run`` writes them, so ``rtmba
     plot`` and ``rtmba summary`` read an in-process run like a bus run; and ``result.json``
-    (the settings and every step's reward)."""
+    (the settings, and every step's state, action and reward)."""
     path.mkdir(parents=True, exist_ok=True)
     with (path / "episodes.csv").open("w", newline="") as fh:
         out = csv.writer(fh)
@@ -203,7 +207,8 @@ def write_run_dir(path: Path, env_name: str, env_opts: dict[str, str], res: RunR
         + f"\n[actor]\nrollouts = {cfg.rollouts}\n")
     (path / "result.json").write_text(json.dumps(
         {"config": asdict(cfg), "seed": res.seed, "cumulative": res.cumulative,
-         "returns": res.returns, "rewards": res.rewards}))
+         "returns": res.returns, "rewards": res.rewards, "states": res.states,
+         "actions": res.actions}))
 
 
 def main(argv: list[str] | None = None) -> None:
