@@ -73,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="UCT rollouts (K per action) or value iteration on the forest")
     p.add_argument("--exact-k", type=float, default=None,
                    help="plan with experienced rewards and terminations, weight n / (n + k)")
+    p.add_argument("--ee-unsure", action="store_true",
+                   help="value iteration's EE also raises untried pairs the trees split on")
     args = p.parse_args(argv)
     if args.steps < 1 or args.rollouts < 1 or args.tail < 1:
         p.error("--steps, --rollouts and --tail must be positive")
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
                     ee_visits=1 if args.ee else 0,
                     ee_reward=args.ee_reward if args.ee else None,
                     ee_noop=0.5 if args.ee else 0.0, planner=args.planner,
-                    exact_k=args.exact_k)
+                    exact_k=args.exact_k, ee_unsure=args.ee_unsure)
     found = []
     for seed in args.seeds:
         res = run(Taxi(stochastic=False, seed=seed), cfg, seed)
@@ -93,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps({
         "exploration": "ee" if args.ee else "greedy", "planner": args.planner,
         "rollouts": args.rollouts if args.planner == "uct" else None,
-        "exact_k": args.exact_k,
+        "exact_k": args.exact_k, "ee_unsure": args.ee_unsure,
         "steps_to_optimal": found,
         "mean": round(sum(done) / len(done), 1) if done else None,
         "reference": {"flat_rmax": 4151, "factored_rmax": 1839},

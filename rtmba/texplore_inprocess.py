@@ -59,6 +59,7 @@ class RunConfig:
     vanir_scale: str = "mean"  # VANIR's measures averaged over features ("mean") or summed
     planner: str = "uct"  # or "value_iteration": the forest's expected model solved exactly
     joint: bool = False  # the state's change learned as one outcome, not per feature
+    ee_unsure: bool = False  # VI's EE: also untried pairs whose reward the trees split on
 
 
 @dataclass
@@ -114,6 +115,8 @@ def run(env: Environment, cfg: RunConfig, seed: int) -> RunResult:
             options["ee_reward"] = cfg.ee_reward
         if cfg.exact_k is not None:
             options["exact_k"] = cfg.exact_k
+        if cfg.ee_unsure:
+            options["ee_unsure"] = True
         solver = ValueIterationCore(spec, PlannerConfig(algorithm="value_iteration",
                                                         gamma=cfg.gamma, options=options),
                                     budgeted=True)
@@ -279,6 +282,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--joint", action="store_true",
                    help="learn the state's change as one outcome (one forest over the change "
                         "vectors seen), not per feature; discrete features only")
+    p.add_argument("--ee-unsure", action="store_true",
+                   help="value iteration's explicit exploration: also untried pairs whose "
+                        "expected reward lies inside the range the action's rewards took")
     args = p.parse_args(argv)
     env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
     nstates = None if args.nstates is None else (
@@ -294,7 +300,8 @@ def main(argv: list[str] | None = None) -> None:
                     continuous_reward=args.continuous_reward, max_states=args.max_states,
                     exact_k=args.exact_k, exact_stays=args.exact_stays, coupled=args.coupled,
                     vanir_scale=args.vanir_scale, planner=args.planner,
-                    leaf_shrink=args.leaf_shrink, joint=args.joint)
+                    leaf_shrink=args.leaf_shrink, joint=args.joint,
+                    ee_unsure=args.ee_unsure)
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, env_opts or None, seed), cfg, seed)

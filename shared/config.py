@@ -307,7 +307,8 @@ class PlannerConfig(Section):
         "(a rollout step's features sampled with one shared draw, likeliest outcomes "
         "together). value_iteration: max_states (the table's bound, 20000); with the texplore "
         "learner also exploration (greedy or ee), ee_visits, ee_reward, ee_noop, exact_k, as "
-        "for uct")
+        "for uct, and ee_unsure (explicit exploration also of untried pairs whose expected "
+        "reward the trees split on)")
 
     @field_validator("id")
     @classmethod

@@ -45,7 +45,8 @@ class PlannerCore(Protocol):
 # Value iteration's options (planner.options) and their types; all but max_states apply
 # to a TEXPLORE forest only (R-Max explores through its own unknown pairs).
 VI_OPTIONS: dict[str, type] = {"max_states": int, "exploration": str, "ee_visits": int,
-                               "ee_reward": float, "ee_noop": float, "exact_k": float}
+                               "ee_reward": float, "ee_noop": float, "exact_k": float,
+                               "ee_unsure": bool}
 VI_EXPLORATION = ("greedy", "ee")
 
 
@@ -68,13 +69,14 @@ def parse_vi_options(raw: dict[str, Any]) -> dict[str, Any]:
     out.setdefault("ee_noop", 0.5 if kind == "ee" else 0.0)
     out.setdefault("ee_reward", None)
     out.setdefault("exact_k", None)
+    out.setdefault("ee_unsure", False)
     return out
 
 
 def check_tabular_options(options: dict[str, Any]) -> None:
     """ValueError if parsed value-iteration ``options`` ask for a forest's exploration."""
     if options["exploration"] != "greedy" or options["ee_visits"] or (
-            options["exact_k"] is not None):
+            options["exact_k"] is not None) or options["ee_unsure"]:
         raise ValueError("planner.options exploration, ee_* and exact_k are for a TEXPLORE "
                          "forest; an R-Max model explores through its unknown pairs")
 
@@ -241,7 +243,8 @@ class ValueIterationCore:
                 taken[row] = counts
         ee_reward = self.spec.reward_max if o["ee_reward"] is None else o["ee_reward"]
         self.model, self._seen = explore(raw, self._forest, o["ee_visits"], ee_reward,
-                                         o["ee_noop"], o["exact_k"], taken=taken)
+                                         o["ee_noop"], o["exact_k"], taken=taken,
+                                         ee_unsure=o["ee_unsure"])
 
 
 def make_core(spec: EnvSpec, cfg: PlannerConfig,

@@ -212,8 +212,8 @@ def tabulate(snap: ForestSnapshot, spec: EnvSpec, seeds: np.ndarray,
 
 
 def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward: float,
-            ee_noop: float, exact_k: float | None, taken: np.ndarray | None = None
-            ) -> tuple[TabularModel, np.ndarray]:
+            ee_noop: float, exact_k: float | None, taken: np.ndarray | None = None,
+            ee_unsure: bool = False) -> tuple[TabularModel, np.ndarray]:
     """The table with TEXPLORE's planning adjustments, as UCT applies them per rollout step:
 
     - ``exact_k``: a pair experienced n times plans with the experienced mean reward and
@@ -223,7 +223,13 @@ def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward
       state, which the table says leaves the state unchanged with probability at least
       ``ee_noop``, plans with reward max(predicted, ``ee_reward``); ``taken`` (states x
       actions) are counts seen elsewhere (the planner's own observations), the larger of
-      the two counts decides.
+      the two counts decides;
+    - ``ee_unsure``: also an untried pair the table does not call a no-op when its expected
+      reward lies well inside the range the action's rewards took where it was tried (the
+      trees are split between its outcomes: a pickup at the passenger's cell in a context
+      not seen, which the change trees call a success while most reward trees still say
+      -10). Without it such a pair plans with the split reward, worse than a move, and is
+      put off as long as any other untried pair is in reach.
 
     Returns the adjusted table and the experience counts it used (states x actions).
     """
@@ -267,6 +273,31 @@ def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward
         alive = 1.0 - model.terminal
         stay = np.divide(stay, alive, out=np.zeros_like(stay), where=alive > 1e-9)
         untried = (counted < ee_visits) & (stay >= ee_noop - 1e-9)
+        if ee_unsure:
+            untried |= (counted < ee_visits) & unsure_reward(model.reward, snap)
         reward = np.where(untried, np.maximum(reward, ee_reward), reward)
     return TabularModel(model.states, model.known, reward, terminal, model.trans_src,
                         model.trans_action, model.trans_dst, prob), counted
+
+
+def unsure_reward(reward: np.ndarray, snap: ForestSnapshot) -> np.ndarray:
+    """(states x actions) True where the forest's expected reward lies well inside the range
+    of the mean rewards the action gave where it was tried: the trees are split between
+    its outcomes there."""
+    unsure = np.zeros(reward.shape, dtype=bool)
+    if snap.visit_rewards is None:
+        return unsure
+    counts = (np.ones(snap.visit_states.shape[0]) if snap.visit_counts is None
+              else snap.visit_counts.astype(np.float64))
+    for a in range(reward.shape[1]):
+        lo, hi = int(snap.visit_start[a]), int(snap.visit_start[a + 1])
+        if hi <= lo:
+            continue
+        mean = snap.visit_rewards[lo:hi] / counts[lo:hi]
+        low, high = float(mean.min()), float(mean.max())
+        margin = 0.1 * (high - low)
+        if margin <= 0.0:
+            continue
+        unsure[:, a] = (reward[:, a] > low + margin) & (reward[:, a] < high - margin)
+    return unsure
+

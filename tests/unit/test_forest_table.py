@@ -103,7 +103,7 @@ def test_continuous_features_and_histories_are_refused_with_the_way_out() -> Non
 def test_value_iteration_options_are_checked() -> None:
     assert parse_vi_options({}) == {"max_states": 20_000, "exploration": "greedy",
                                     "ee_visits": 0, "ee_noop": 0.0, "ee_reward": None,
-                                    "exact_k": None}
+                                    "exact_k": None, "ee_unsure": False}
     ee = parse_vi_options({"exploration": "ee", "ee_reward": -1, "max_states": 50})
     assert (ee["ee_visits"], ee["ee_noop"], ee["ee_reward"], ee["max_states"]) == (
         1, 0.5, -1.0, 50)
@@ -238,3 +238,43 @@ def test_value_iteration_on_a_learning_forest_delivers_every_passenger() -> None
                 break
         assert term and rew == 20.0, (r0, c0, pr, pc, dr, dc)
         assert steps <= shortest + 12
+
+
+def _taxi_snapshot_from(pairs: list[tuple[tuple[int, ...], int]]):
+    """A forest learned from these (state, action) pairs on deterministic Taxi."""
+    env = make_env("taxi", {"deterministic": "true"}, 1)
+    model = TexploreModel(env.spec, seed=1)
+    batch = []
+    for state, action in pairs:
+        env.set_state(state)
+        s2, r, term, _, _ = env.step(action)
+        batch.append(Transition(np.array(state, float), action, float(r), s2, bool(term),
+                                False))
+    model.add_batch(batch)
+    return env.spec, model.snapshot()
+
+
+TAXI_GRID = np.array(list(itertools.product(range(5), range(5), range(5), range(4))), float)
+
+
+def test_untried_pairs_whose_reward_the_trees_split_on_get_the_floor() -> None:
+    from services.planner.forest_table import explore, unsure_reward
+
+    spec, snap = _taxi_snapshot_from([((4, 0, 0, 1), 4)]
+                                     + [((r, c, 0, 1), 4) for r in range(4) for c in range(5)]
+                                     + [((r, c, 0, 1), 0) for r in range(4) for c in range(5)])
+    table = tabulate(snap, spec, TAXI_GRID, max_states=10_000).model
+    unsure = unsure_reward(table.reward, snap)
+    pickup = 4
+    inside = (table.reward[:, pickup] > -10 + 0.9) & (table.reward[:, pickup] < -1 - 0.9)
+    np.testing.assert_array_equal(unsure[:, pickup], inside)
+    assert inside.any()
+    assert not unsure[:, 0].any()  # moves always gave -1: nothing to be unsure of
+    _, counted = explore(table, snap, 1, -0.5, 0.5, None)
+    plain, _ = explore(table, snap, 1, -0.5, 0.5, None)
+    out, _ = explore(table, snap, 1, -0.5, 0.5, None, ee_unsure=True)
+    untried = counted[:, pickup] < 1
+    # Untried and split: raised to the floor whatever the model says it changes.
+    np.testing.assert_array_equal(out.reward[untried & inside, pickup], -0.5)
+    rest = ~(untried & inside)
+    np.testing.assert_array_equal(out.reward[rest, pickup], plain.reward[rest, pickup])
