@@ -78,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.steps < 1 or args.rollouts < 1 or args.tail < 1:
         p.error("--steps, --rollouts and --tail must be positive")
+    if args.ee_unsure and args.planner != "value_iteration":
+        p.error("--ee-unsure is value iteration's: add --planner value_iteration")
     cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, gamma=args.gamma,
                     ee_visits=1 if args.ee else 0,
                     ee_reward=args.ee_reward if args.ee else None,

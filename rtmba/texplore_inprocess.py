@@ -286,6 +286,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="value iteration's explicit exploration: also untried pairs whose "
                         "expected reward lies inside the range the action's rewards took")
     args = p.parse_args(argv)
+    if args.ee_unsure and args.planner != "value_iteration":
+        p.error("--ee-unsure is value iteration's: add --planner value_iteration")
     env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
     nstates = None if args.nstates is None else (
         args.nstates[0] if len(args.nstates) == 1 else list(args.nstates))

@@ -47,3 +47,12 @@ def test_run_dirs_name_their_exploration_and_joint_effects(tmp_path: Path) -> No
           "--variance", "1", "--novelty", "3", "--joint", "--out", str(tmp_path)])
     got = read_run_dir(tmp_path / "seed1")
     assert got is not None and got.mode == "K 3, VANIR, joint" and got.variant == "v1n3"
+
+
+def test_value_iteration_only_flags_are_refused_with_uct(capsys) -> None:
+    import pytest
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--steps", "5", "--ee-unsure"])
+    assert exc.value.code == 2
+    assert "--planner value_iteration" in capsys.readouterr().err
