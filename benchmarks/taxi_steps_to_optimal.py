@@ -78,13 +78,14 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.steps < 1 or args.rollouts < 1 or args.tail < 1:
         p.error("--steps, --rollouts and --tail must be positive")
-    if args.ee_unsure and args.planner != "value_iteration":
-        p.error("--ee-unsure is value iteration's: add --planner value_iteration")
-    cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, gamma=args.gamma,
-                    ee_visits=1 if args.ee else 0,
-                    ee_reward=args.ee_reward if args.ee else None,
-                    ee_noop=0.5 if args.ee else 0.0, planner=args.planner,
-                    exact_k=args.exact_k, ee_unsure=args.ee_unsure)
+    try:
+        cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, gamma=args.gamma,
+                        ee_visits=1 if args.ee else 0,
+                        ee_reward=args.ee_reward if args.ee else None,
+                        ee_noop=0.5 if args.ee else 0.0, planner=args.planner,
+                        exact_k=args.exact_k, ee_unsure=args.ee_unsure)
+    except ValueError as exc:
+        p.error(str(exc))
     found = []
     for seed in args.seeds:
         res = run(Taxi(stochastic=False, seed=seed), cfg, seed)

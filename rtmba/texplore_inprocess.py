@@ -61,6 +61,10 @@ class RunConfig:
     joint: bool = False  # the state's change learned as one outcome, not per feature
     ee_unsure: bool = False  # VI's EE: also untried pairs whose reward the trees split on
 
+    def __post_init__(self) -> None:
+        if self.ee_unsure and self.planner != "value_iteration":
+            raise ValueError("--ee-unsure is value iteration's: add --planner value_iteration")
+
 
 @dataclass
 class RunResult:
@@ -286,24 +290,25 @@ def main(argv: list[str] | None = None) -> None:
                    help="value iteration's explicit exploration: also untried pairs whose "
                         "expected reward lies inside the range the action's rewards took")
     args = p.parse_args(argv)
-    if args.ee_unsure and args.planner != "value_iteration":
-        p.error("--ee-unsure is value iteration's: add --planner value_iteration")
     env_opts = dict(kv.split("=", 1) for kv in args.env_opt)
     nstates = None if args.nstates is None else (
         args.nstates[0] if len(args.nstates) == 1 else list(args.nstates))
-    cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, max_depth=args.max_depth,
-                    relative=not args.absolute, epsilon=args.epsilon, variance=args.variance,
-                    novelty=args.novelty, ee_visits=args.ee_visits, ee_reward=args.ee_reward,
-                    ee_uncertain=args.ee_uncertain, ee_terminal=args.ee_terminal,
-                    ee_noop=args.ee_noop, ee_known=args.ee_known,
-                    vanir_known=args.vanir_known,
-                    gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
-                    history=args.history, nstates=nstates, m5=args.m5,
-                    continuous_reward=args.continuous_reward, max_states=args.max_states,
-                    exact_k=args.exact_k, exact_stays=args.exact_stays, coupled=args.coupled,
-                    vanir_scale=args.vanir_scale, planner=args.planner,
-                    leaf_shrink=args.leaf_shrink, joint=args.joint,
-                    ee_unsure=args.ee_unsure)
+    try:
+        cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, max_depth=args.max_depth,
+                        relative=not args.absolute, epsilon=args.epsilon, variance=args.variance,
+                        novelty=args.novelty, ee_visits=args.ee_visits, ee_reward=args.ee_reward,
+                        ee_uncertain=args.ee_uncertain, ee_terminal=args.ee_terminal,
+                        ee_noop=args.ee_noop, ee_known=args.ee_known,
+                        vanir_known=args.vanir_known,
+                        gamma=args.gamma, lam=args.lam, max_steps_per_episode=args.max_steps,
+                        history=args.history, nstates=nstates, m5=args.m5,
+                        continuous_reward=args.continuous_reward, max_states=args.max_states,
+                        exact_k=args.exact_k, exact_stays=args.exact_stays, coupled=args.coupled,
+                        vanir_scale=args.vanir_scale, planner=args.planner,
+                        leaf_shrink=args.leaf_shrink, joint=args.joint,
+                        ee_unsure=args.ee_unsure)
+    except ValueError as exc:
+        p.error(str(exc))
     results = []
     for seed in args.seeds:
         res = run(make_env(args.env, env_opts or None, seed), cfg, seed)

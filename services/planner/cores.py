@@ -70,13 +70,16 @@ def parse_vi_options(raw: dict[str, Any]) -> dict[str, Any]:
     out.setdefault("ee_reward", None)
     out.setdefault("exact_k", None)
     out.setdefault("ee_unsure", False)
+    if out["ee_unsure"] and not out["ee_visits"]:
+        raise ValueError('planner.options.ee_unsure: raises untried pairs, so it needs '
+                         'exploration = "ee" (or ee_visits >= 1)')
     return out
 
 
 def check_tabular_options(options: dict[str, Any]) -> None:
     """ValueError if parsed value-iteration ``options`` ask for a forest's exploration."""
     if options["exploration"] != "greedy" or options["ee_visits"] or (
-            options["exact_k"] is not None) or options["ee_unsure"]:
+            options["exact_k"] is not None):
         raise ValueError("planner.options exploration, ee_* and exact_k are for a TEXPLORE "
                          "forest; an R-Max model explores through its unknown pairs")
 

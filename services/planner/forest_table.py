@@ -280,6 +280,10 @@ def explore(model: TabularModel, snap: ForestSnapshot, ee_visits: int, ee_reward
                         model.trans_action, model.trans_dst, prob), counted
 
 
+# "Well inside" the range of an action's rewards: this share of its span away from both ends.
+UNSURE_MARGIN = 0.1
+
+
 def unsure_reward(reward: np.ndarray, snap: ForestSnapshot) -> np.ndarray:
     """(states x actions) True where the forest's expected reward lies well inside the range
     of the mean rewards the action gave where it was tried: the trees are split between
@@ -295,7 +299,7 @@ def unsure_reward(reward: np.ndarray, snap: ForestSnapshot) -> np.ndarray:
             continue
         mean = snap.visit_rewards[lo:hi] / counts[lo:hi]
         low, high = float(mean.min()), float(mean.max())
-        margin = 0.1 * (high - low)
+        margin = UNSURE_MARGIN * (high - low)
         if margin <= 0.0:
             continue
         unsure[:, a] = (reward[:, a] > low + margin) & (reward[:, a] < high - margin)

@@ -117,6 +117,9 @@ def test_value_iteration_options_are_checked() -> None:
         parse_vi_options({"ee_noop": 1.5})
     with pytest.raises(ValueError, match="is not a float"):
         parse_vi_options({"ee_reward": "high"})
+    with pytest.raises(ValueError, match='ee_unsure: .* needs exploration = "ee"'):
+        parse_vi_options({"ee_unsure": True})
+    assert parse_vi_options({"exploration": "ee", "ee_unsure": "true"})["ee_unsure"] is True
 
 
 def test_r_max_models_refuse_the_forests_exploration_options() -> None:
