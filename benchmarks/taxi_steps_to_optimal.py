@@ -1,10 +1,11 @@
 """Deterministic Taxi: how many steps until TEXPLORE's episodes are optimal?
 
-The figure ALGORITHMS.md gives for R-Max (flat 4151 steps, factored 1839) is the number of
-steps taken before the agent's episodes become optimal. Here an episode is optimal when
-its return equals the best return from its start state, found by breadth-first search on
-the true deterministic dynamics; "optimal from step N" means the episode that starts at
-step N and every later one in the run are optimal (at least ``--tail`` of them).
+The figure Littman's tutorial (NIPS 2009) gives for R-Max (flat 4151 steps, factored 1839)
+is the number of steps taken before the agent's episodes become optimal. Here an episode
+is optimal when its return equals the best return from its start state, found by
+breadth-first search on the true deterministic dynamics; "optimal from step N" means the
+episode that starts at step N and every later one in the run are optimal (at least
+``--tail`` of them).
 Runs TEXPLORE in one process (budgeted, K rollouts per action) and prints one JSON
 object per seed, then a summary object.
 

@@ -13,7 +13,7 @@ from shared.config import Config, ConfigError, load
 # The planner each agent uses; None: the learner publishes the policy itself.
 AGENT_PLANNERS: dict[str, str | None] = {"rmax": "value_iteration", "texplore": "uct",
                                          "qlearning": None, "sarsa": None, "dyna": None}
-# How the actor explores for each agent (ALGORITHMS.md): the model-based agents explore
+# How the actor explores for each agent (docs/algorithms.md): the model-based agents explore
 # through their models, the model-free ones epsilon-greedy 0.1.
 AGENT_EXPLORATION = {"rmax": "greedy", "texplore": "greedy", "qlearning": "epsilon",
                      "sarsa": "epsilon", "dyna": "epsilon"}

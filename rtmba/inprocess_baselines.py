@@ -35,7 +35,7 @@ from shared.transition import Transition
 
 AGENTS = ("qlearning", "sarsa", "dyna")
 
-# Reference C++ window means on stochastic Taxi (ALGORITHMS.md), seed 1.
+# Reference C++ window means on stochastic Taxi (benchmarks/reference/windows.csv), seed 1.
 REFERENCE_TAXI = {
     "qlearning": {"1-20": -707, "21-40": -413, "41-60": -382, "61-100": -247,
                   "101-200": -123, "201-300": -65},

@@ -21,7 +21,7 @@ from typing import Any
 RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s", "variant",
                   "mode"]
 
-# The thesis's time-constrained lifetimes L (steps); L < 2 N A for each (ALGORITHMS.md).
+# The thesis's time-constrained lifetimes L (steps); L < 2 N A for each (Hester 2012).
 # Light World's is the reference run's length.
 LIFETIMES: dict[str, int] = {
     "taxi": 6_000,
@@ -334,7 +334,7 @@ def render_markdown(summary: dict[str, Any], runs: Sequence[Run],
                 if any(m is not None for m in mine_by_agent[a].values())}
         if refs:
             lines += ["Mean return per episode, in the reference's windows, beside the "
-                      "reference C++ implementation (ALGORITHMS.md; benchmarks/reference/):", ""]
+                      "reference C++ implementation (benchmarks/reference/):", ""]
             for agent, ref in sorted(refs.items()):
                 labels = list(ref)
                 lines += ["| " + " | ".join(["", *labels]) + " |", "|" + "---|" * (len(labels) + 1)]

@@ -1,5 +1,6 @@
-"""Convert the reference C++ learning curves (/work/shared/reference/*.csv) into
-benchmarks/reference/curves/ with rtmba's agent and env names and one column layout:
+"""Convert the reference C++ learning curves (the ``*.csv`` files its runner wrote, one per
+agent, domain and seed) into benchmarks/reference/curves/ with rtmba's agent and env names
+and one column layout:
 
     episode,reward,steps,steps_estimated,wall_s
 
@@ -8,13 +9,13 @@ wall-clock estimate (about 10 steps per second at 10 Hz; ``steps_estimated`` = 1
 empty. Light World is continuing: its file keeps one row per step (step, reward,
 cumulative_reward, wall_s).
 
-    python benchmarks/reference/convert.py [/work/shared/reference]
+    python benchmarks/reference/convert.py SOURCE_DIR
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
-import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -54,8 +55,14 @@ def convert(src: Path, dst_dir: Path) -> Path:
     return dst
 
 
-def main() -> int:
-    src_dir = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("/work/shared/reference")
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Convert the reference C++ learning curves "
+                                                 "into benchmarks/reference/curves/.")
+    parser.add_argument("source_dir", type=Path,
+                        help="directory of the reference runner's <agent>_<domain>_<seed>.csv")
+    src_dir = parser.parse_args(argv).source_dir
+    if not src_dir.is_dir():
+        parser.error(f"{src_dir} is not a directory")
     out = HERE / "curves"
     out.mkdir(exist_ok=True)
     for src in sorted(src_dir.glob("*.csv")):

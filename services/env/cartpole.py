@@ -1,4 +1,4 @@
-"""Cart-Pole balancing, as in ALGORITHMS.md, with the standard equations of motion.
+"""Cart-Pole balancing, as in docs/algorithms.md, with the standard equations of motion.
 
 State ``[x, x_dot, theta, theta_dot]`` (continuous; theta in radians, positive leaning
 towards +x). Actions 0 and 1 push the cart with -10 N and +10 N; stochastic: plus uniform
@@ -13,7 +13,7 @@ Reward +1 per step that does not end the episode, 0 on the step that does: |x| >
 +-0.0625 (for the deterministic variant too; only the force loses its noise).
 
 Feature ranges include the terminal states: one Euler step moves x by at most 3 x 0.02
-beyond 2.4 (inside the +-2.5 of ALGORITHMS.md) and theta by at most pi x 0.02 beyond
+beyond 2.4 (inside the reference's +-2.5) and theta by at most pi x 0.02 beyond
 12 degrees, so theta's declared range is +-(12 deg + 0.02 pi), about +-0.272 rad.
 """
 

@@ -19,7 +19,7 @@ time constant of 1/3 s); its true position and speed are hidden, so the observed
 actuator delay. The throttle never lags.
 
 The car never terminates; episodes are the env service's cap (100 steps in the reference).
-Start: with ``random_targets`` (the default, as ALGORITHMS.md) target and velocity are
+Start: with ``random_targets`` (the default, as the reference) target and velocity are
 uniform integers 0..11; otherwise the thesis's fixed task, 2 -> 7 m/s. The throttle target
 starts uniform in {0, 0.1, ..., 0.4}, the brake target at 0, and the pedals at their
 targets.

@@ -4,7 +4,7 @@ The layout is the standard one: an 11 x 11 grid of cells split into four rooms b
 cell thick, with four one-cell hallways. Row 0 is the south edge, so "north" increases the
 row. State ``[row, col]`` as float64.
 
-Choices where ALGORITHMS.md is open (they follow the thesis's Four Rooms, whose 104 free
+Choices the sources leave open (they follow the thesis's Four Rooms, whose 104 free
 cells give its lifetime bound 2 N A = 832 ~ 800): hallways at (1, 5), (8, 5), (5, 1) and
 (4, 8); the goal at (1, 10) in the south-east room; the start uniform over the north-west
 room (rows 6..10, columns 0..4); moves go as intended with 0.8, else to one of the two

@@ -1,4 +1,4 @@
-"""Fuel World (Hester & Stone, ICDL 2010), as in ALGORITHMS.md.
+"""Fuel World (Hester & Stone, ICDL 2010), as in docs/algorithms.md.
 
 Grid of 21 rows x 31 columns (row 0 south), state ``[row, col, fuel]`` as float64 with fuel
 in -1..60. Eight compass actions N, NE, E, SE, S, SW, W, NW. Stochastic: the intended
@@ -12,7 +12,7 @@ Every step burns one unit of fuel. A step taken *from* a cell of row 0 or row 20
 actually taken. Fuel below 0: -400 and terminal. Reaching the goal (11, 24) is terminal
 (the step costs what a move costs). Start: row 7..12, column 0..4, fuel 14..18, uniform.
 
-"From" rather than "onto" a station (ALGORITHMS.md leaves it open): this is the reference's
+"From" rather than "onto" a station (the paper leaves it open): this is the reference's
 order, and it makes the price depend only on the state the agent acts in.
 """
 

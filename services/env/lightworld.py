@@ -20,7 +20,7 @@ Everything else gives 0. Stochastic: a move goes as intended with 0.9, else to o
 two perpendicular directions (0.05 each); pickup and press always act. The task never
 terminates (episodic = False).
 
-ALGORITHMS.md leaves the geometry open; this one (sizes, lock, door and entry cells) is
+The papers leave the geometry open; this one (sizes, lock, door and entry cells) is
 chosen for the module, every room has a key (the reference has one keyless room), and the
 start is a uniform inside cell of room 0.
 """

@@ -1,4 +1,5 @@
-"""Mountain Car (Sutton & Barto), as in ALGORITHMS.md, with an optional observation delay.
+"""Mountain Car (Sutton & Barto 1998), as in docs/algorithms.md, with an optional observation
+delay.
 
 State ``[position, velocity]`` (continuous), position in [-1.2, 0.6], velocity in
 [-0.07, 0.07]. Actions 0, 1, 2 push with a = -1, 0, +1; stochastic: a plus uniform noise

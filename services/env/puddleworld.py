@@ -1,4 +1,4 @@
-"""Puddle World (Sutton 1996; Boyan & Moore 1995), as in ALGORITHMS.md.
+"""Puddle World (Sutton 1996; Boyan & Moore 1995), as in docs/algorithms.md.
 
 State ``[x, y]`` in the unit square (continuous). Actions N, S, E, W move 0.05 along their
 axis; stochastic: Gaussian noise (sigma 0.01) is added to each coordinate; positions are

@@ -1,4 +1,5 @@
-"""Dietterich's Taxi, as in ALGORITHMS.md (stochastic moves, fickle passenger).
+"""Dietterich's Taxi (Dietterich 2000), as in docs/algorithms.md (stochastic moves, fickle
+passenger).
 
 Grid 5x5, row 0 is the south edge, so "north" increases the row. State
 ``[row, col, passenger, destination]`` as float64; passenger 0..3 is a landmark index,

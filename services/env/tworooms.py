@@ -1,4 +1,4 @@
-"""Two Rooms, the thesis's action-delay gridworld, as in ALGORITHMS.md.
+"""Two Rooms, the thesis's action-delay gridworld (Hester 2012), as in docs/algorithms.md.
 
 Rows 0..4 (row 0 south), columns 0..10. Column 5 is a wall except the doorway (2, 5); the
 west room is columns 0..4, the east room columns 6..10. Goal (1, 1); start uniform over the

@@ -192,7 +192,7 @@ class QLearningAgent:
     ``tilings``: None for a table; an int for linear Q over that many tilings with
     ``tiles`` tiles per continuous feature. With continuous features and neither
     ``nstates`` nor ``tilings`` given, it tile-codes with 10 tilings x 10 tiles
-    (ALGORITHMS.md). ``exploration`` / ``epsilon`` / ``tau`` are what :meth:`act` uses;
+    (docs/algorithms.md). ``exploration`` / ``epsilon`` / ``tau`` are what :meth:`act` uses;
     a learner service leaves acting to the actor, which should use the same settings.
     """
 

@@ -20,7 +20,7 @@ def car(lag: bool = False, random_targets: bool = True, seed: int = 0) -> CarVel
 
 
 def accel(v: float, throttle: float, brake: float) -> float:
-    """ALGORITHMS.md's forces: 9.81 x each pedal, rolling resistance, -0.01 v^2, with the
+    """The reference's forces: 9.81 x each pedal, rolling resistance, -0.01 v^2, with the
     engine's idle push balancing rolling resistance plus drag at 3.1 m/s."""
     rolling = 0.01 * 9.81
     idle = rolling + 0.01 * 3.1**2

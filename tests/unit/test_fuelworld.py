@@ -1,4 +1,4 @@
-"""Fuel World dynamics against ALGORITHMS.md."""
+"""Fuel World dynamics against docs/algorithms.md."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Mountain Car dynamics against ALGORITHMS.md (and Sutton & Barto's update order)."""
+"""Mountain Car dynamics against docs/algorithms.md (and Sutton & Barto's update order)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Taxi dynamics against ALGORITHMS.md, by sampling."""
+"""Taxi dynamics against docs/algorithms.md, by sampling."""
 
 from __future__ import annotations
 
