@@ -34,7 +34,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from services.env.base import Environment
-from services.env.sdk import DescriptionError, _explain, check_spec
+from services.env.env_spec import DescriptionError, check_spec, validation_message
 
 GYM_PREFIX = "gym:"
 _ADAPTER_KEYS = frozenset({"bins", "decode", "reward_range", "stochastic", "clip", "names"})
@@ -308,7 +308,7 @@ def call_factory(fn: Any, options: Mapping[str, Any], seed: int | None,
     try:
         return fn(**kwargs), rest
     except ValidationError as exc:
-        raise DescriptionError(_explain(exc, f"{origin}: bad description")) from None
+        raise DescriptionError(validation_message(exc, f"{origin}: bad description")) from None
 
 
 # -- what the factory gave ----------------------------------------------------------------
@@ -332,7 +332,7 @@ def as_environment(obj: Any, adapter_options: Mapping[str, Any] | None = None,
         try:
             spec = obj.spec
         except ValidationError as exc:
-            raise DescriptionError(_explain(exc, f"{origin}: bad description")) from None
+            raise DescriptionError(validation_message(exc, f"{origin}: bad description")) from None
         check_spec(spec, f"{origin}: bad description")
         return obj
     if _is_gym_env(obj):

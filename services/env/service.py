@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 
 from services.env.base import Environment
+from services.env.env_spec import observation_problem
+from services.env.seeds import read_seeds
 from shared.config import BusConfig, EnvConfig
 from shared.messages import Action, Description, ExperienceBatch, Observation
 from shared.ratelog import RateLimitedLog
@@ -60,8 +62,6 @@ class EnvService:
         self.cfg = cfg
         self.file_seeds: list[Any] = []
         if cfg.seeds_file:  # checked before joining the bus, so a bad file stops us cleanly
-            from services.env.sdk import read_seeds
-
             self.file_seeds = read_seeds(cfg.seeds_file, env.spec)
         self.rt = ServiceRuntime("env", cfg.id, run, bus, run_dir)
         self.spec = env.spec
@@ -125,8 +125,6 @@ class EnvService:
     def _publish(self, state: np.ndarray, episode: int, step: int, reward: float,
                  terminated: bool, truncated: bool,
                  last_action: int | None) -> Observation | None:
-        from services.env.sdk import observation_problem
-
         problem = observation_problem(self.spec, state, reward)
         if problem is not None:
             # Refused, not published: the episode is abandoned, nothing bad is learned.
