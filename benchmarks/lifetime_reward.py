@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from services.actor.experience_log import ExperienceLog  # noqa: E402
+from shared.experience_log import ExperienceLog  # noqa: E402
 
 
 def lifetime(run_dir: Path, steps: int) -> dict[str, object]:

@@ -30,8 +30,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from services.actor.experience_log import read_log  # noqa: E402
 from services.env.taxi import DELIVER_REWARD, LANDMARKS, PICKUP, PUTDOWN  # noqa: E402
+from shared.experience_log import read_log  # noqa: E402
 
 ILLEGAL = -10.0
 IN_TAXI = 4

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from services.actor.experience_log import ExperienceLog
 from services.env.registry import make_env
+from shared.experience_log import ExperienceLog
 
 
 def visit_counts(run_dir: Path, x: str, y: str, steps: int | None = None

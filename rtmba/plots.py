@@ -192,7 +192,7 @@ def continuing(env: str, conf: dict) -> bool:
 def step_rewards(path: Path) -> list[float] | None:
     """Every step's reward of a run directory: an in-process run's result.json, or the
     actor's experience log of a bus run; None if it has neither."""
-    from services.actor.experience_log import read_log
+    from shared.experience_log import read_log
 
     result = path / "result.json"
     try:

@@ -1,4 +1,5 @@
-"""What every service process shares: logging, stop signals, metrics reporting."""
+"""What every service process shares: logging, stop signals, metrics reporting, and
+waiting for the env's description (which every service but the env needs first)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from typing import Any
 
 from shared.bus import Bus
 from shared.config import BusConfig
+from shared.description import EnvSpec
+from shared.messages import Description
 from shared.messages import Metrics as MetricsMessage
 from shared.metrics import Metrics, write_json_atomic
 from shared.session import open_session
@@ -114,6 +117,17 @@ class ServiceRuntime:
             self.report()
         finally:
             self.bus.close()
+
+
+def fetch_description(rt: ServiceRuntime, env_id: str, timeout_s: float = 60.0) -> EnvSpec | None:
+    """Ask the env for its description until it answers (or we are stopped)."""
+    give_up = time.monotonic() + timeout_s
+    while not rt.stop.is_set() and time.monotonic() < give_up:
+        replies = rt.bus.get(rt.bus.keys.env_description(env_id), Description, timeout_s=1.0)
+        if replies:
+            return replies[0].spec
+        rt.stop.wait(0.2)
+    return None
 
 
 def _plain(values: Any) -> Any:

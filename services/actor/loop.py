@@ -23,12 +23,12 @@ from typing import Any
 import numpy as np
 
 from services.actor.clock import SpinMargin, sleep_until
-from services.actor.experience_log import ExperienceLog
 from services.actor.experience_sender import ExperienceSender
 from services.actor.policy_table import PolicyTable, Row
 from services.actor.tick_board import TickBoard, pin_this_thread, ticker_cpus
 from services.learner.exploration import explore
 from shared.config import ActorConfig
+from shared.experience_log import ExperienceLog
 from shared.messages import Action, Observation, Policy
 from shared.metrics import Metrics
 

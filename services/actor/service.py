@@ -11,27 +11,15 @@ from typing import Any
 import zenoh
 
 from services.actor.clock import apply_priority
-from services.actor.experience_log import ExperienceLog
 from services.actor.experience_sender import ExperienceSender
 from services.actor.loop import ActorLoop
 from shared.bus import Rejected, parse_message
 from shared.codec import encode
 from shared.config import ActorConfig, BusConfig
-from shared.description import EnvSpec
-from shared.messages import Description, Experience, ExperienceBatch, Observation, Policy
-from shared.service import ServiceRuntime
+from shared.experience_log import ExperienceLog
+from shared.messages import Experience, ExperienceBatch, Observation, Policy
+from shared.service import ServiceRuntime, fetch_description
 from shared.validation import observation_check, policy_check
-
-
-def fetch_description(rt: ServiceRuntime, env_id: str, timeout_s: float = 60.0) -> EnvSpec | None:
-    """Ask the env for its description until it answers (or we are stopped)."""
-    give_up = time.monotonic() + timeout_s
-    while not rt.stop.is_set() and time.monotonic() < give_up:
-        replies = rt.bus.get(rt.bus.keys.env_description(env_id), Description, timeout_s=1.0)
-        if replies:
-            return replies[0].spec
-        rt.stop.wait(0.2)
-    return None
 
 
 def _remember(path: Path, obs: Observation) -> None:

@@ -17,13 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from services.actor.experience_log import ExperienceLog
-from services.actor.service import fetch_description
 from services.learner.agents import make_agent, publishes_policy
 from shared.config import BusConfig, LearnerConfig
 from shared.description import EnvSpec
+from shared.experience_log import ExperienceLog
 from shared.messages import Experience, ExperienceBatch, ModelSnapshot, Observation, Policy
-from shared.service import ServiceRuntime
+from shared.service import ServiceRuntime, fetch_description
 from shared.transition import Transition
 from shared.validation import (
     SEED_SOURCE,

@@ -8,13 +8,12 @@ import time
 import numpy as np
 import psutil
 
-from services.actor.service import fetch_description
 from services.planner.action_history import ActionHistory
 from services.planner.cores import make_core
 from services.planner.taken_pairs import TakenPairs
 from shared.config import BusConfig, PlannerConfig
 from shared.messages import ModelSnapshot, Observation, Policy
-from shared.service import ServiceRuntime
+from shared.service import ServiceRuntime, fetch_description
 from shared.validation import observation_check
 
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from services.actor.experience_log import ExperienceLog, read_log
+from shared.experience_log import ExperienceLog, read_log
 
 
 def rec(i: int) -> dict:

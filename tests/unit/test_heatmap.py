@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from rtmba.heatmap import landmark_visits, main, visit_counts
-from services.actor.experience_log import ExperienceLog
+from shared.experience_log import ExperienceLog
 
 
 def _run_dir(tmp_path: Path, cells: list[tuple[int, int]]) -> Path:

@@ -149,7 +149,7 @@ def test_runs_planned_another_way_are_curves_of_their_own(tmp_path: Path) -> Non
 
 
 def test_a_continuing_task_is_read_per_step(tmp_path: Path) -> None:
-    from services.actor.experience_log import ExperienceLog
+    from shared.experience_log import ExperienceLog
 
     run = tmp_path / "bus"
     run.mkdir()

@@ -8,9 +8,9 @@ import pytest
 
 from benchmarks.taxi_haystack import classify, load_steps, main
 from rtmba.texplore_inprocess import RunConfig, run, write_run_dir
-from services.actor.experience_log import ExperienceLog
 from services.env.registry import make_env
 from services.env.taxi import PICKUP, PUTDOWN
+from shared.experience_log import ExperienceLog
 
 NORTH = 0
 # Passenger at landmark 0 (4, 0), destination landmark 1 (0, 3).

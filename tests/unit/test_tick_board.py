@@ -9,11 +9,11 @@ import time
 import pytest
 
 import services.actor.loop as loop_module
-from services.actor.experience_log import ExperienceLog
 from services.actor.experience_sender import ExperienceSender
 from services.actor.loop import ActorLoop
 from services.actor.tick_board import TickBoard, pin_this_thread, ticker_cpus
 from shared.config import ActorConfig
+from shared.experience_log import ExperienceLog
 from shared.metrics import Metrics
 
 

@@ -1,8 +1,10 @@
-"""The actor's experience log: every experience it published, by seq.
+"""An append-only log of experience records, by seq: the actor's log of every experience it
+published, and the learner's checkpoint of every experience it learned.
 
-Recent experiences stay in memory (bounded); all of them are appended to a file under
-the run directory (length-prefixed msgpack records), so range queries reach back to the
-start of the run and a restarted actor continues its numbering.
+Recent records stay in memory (bounded); all of them are appended to a file under the run
+directory (length-prefixed msgpack records), so range queries reach back to the start of
+the run and a restarted service continues its numbering. Reports read finished runs'
+logs with :func:`read_log`.
 """
 
 from __future__ import annotations
