@@ -8,12 +8,10 @@ Children die with the supervisor (PR_SET_PDEATHSIG), so nothing outlives a run.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import ctypes
 import json
 import os
-import re
 import signal
 import socket
 import subprocess
@@ -25,7 +23,8 @@ from typing import Any
 
 import psutil
 
-from shared.config import Config, ConfigError, dump, load
+from services.agents import agent
+from shared.config import Config, dump
 from shared.metrics import write_json_atomic
 
 SERVICE_ORDER = ["router", "env", "learner", "planner", "actor"]
@@ -81,11 +80,14 @@ class Child:
 
 
 class Supervisor:
-    def __init__(self, config: Config, run_dir: Path, episodes: int, quiet: bool = False,
-                 timeout_s: float | None = None, resume: bool = False) -> None:
+    def __init__(self, config: Config, run_dir: Path, episodes: int | None, quiet: bool = False,
+                 timeout_s: float | None = None, resume: bool = False,
+                 total_steps: int | None = None) -> None:
         self.config = config
         self.run_dir = run_dir
         self.episodes = episodes
+        self.total_steps = total_steps  # a step budget ends the run instead (or as well)
+        self.steps_done = 0
         self.quiet = quiet
         self.timeout_s = timeout_s
         self.stopping = False
@@ -95,11 +97,9 @@ class Supervisor:
         self.config_path.write_text(dump(config))
         base = [sys.executable, "-m", "rtmba"]
         common = ["--config", str(self.config_path), "--run-dir", str(run_dir)]
-        from rtmba.cli import AGENT_PLANNERS
-
         # Model-free agents publish their policy from the learner: no planner runs.
-        self.services = [n for n in SERVICE_ORDER
-                         if n != "planner" or AGENT_PLANNERS.get(config.learner.agent)]
+        runs_planner = agent(config.learner.agent).planner is not None
+        self.services = [n for n in SERVICE_ORDER if n != "planner" or runs_planner]
         self.children = {
             name: Child(name, [*base, name, *common], run_dir / "logs" / f"{name}.log")
             for name in self.services
@@ -121,6 +121,7 @@ class Supervisor:
                 rows = [r for r in csv.DictReader(fh) if r.get("total_steps")]
             self.rewards = [float(r["reward"]) for r in rows]
             self.episode_rows_seen = len(rows)
+            self.steps_done = int(rows[-1]["total_steps"]) if rows else 0
         previous = self.run_dir / "metrics.json"
         if previous.exists():
             try:
@@ -159,6 +160,7 @@ class Supervisor:
             rows = list(csv.DictReader(fh))
         complete = [r for r in rows if r.get("total_steps")]
         for row in complete[self.episode_rows_seen:]:
+            self.steps_done = int(row["total_steps"])
             reward = float(row["reward"])
             self.rewards.append(reward)
             if not self.quiet:
@@ -275,6 +277,11 @@ class Supervisor:
         self.signalled = signum
         self.stopping = True
 
+    def _finished(self, episodes_done: int) -> bool:
+        if self.episodes is not None and episodes_done >= self.episodes:
+            return True
+        return self.total_steps is not None and self.steps_done >= self.total_steps
+
     def run(self) -> int:
         signal.signal(signal.SIGINT, self._on_signal)
         signal.signal(signal.SIGTERM, self._on_signal)
@@ -284,11 +291,13 @@ class Supervisor:
             last_mem = 0.0
             while not self.stopping:
                 done = self._print_new_episodes()
-                if done >= self.episodes:
+                if self._finished(done):
                     break
                 if self.timeout_s is not None and time.monotonic() - self.started > self.timeout_s:
-                    print(f"rtmba: {done} of {self.episodes} episodes after {self.timeout_s:g} s;"
-                          " giving up", file=sys.stderr)
+                    target = (f"{self.steps_done} of {self.total_steps} steps"
+                              if self.total_steps else f"{done} of {self.episodes} episodes")
+                    print(f"rtmba: {target} after {self.timeout_s:g} s; giving up",
+                          file=sys.stderr)
                     code = 1
                     break
                 self._check_children()
@@ -342,6 +351,7 @@ class Supervisor:
                          for c in self.children.values()},
             "run": {
                 "episodes": len(self.rewards),
+                "steps": self.steps_done,
                 "wall_s": round(time.monotonic() - self.started, 3),
                 "mean_reward": sum(self.rewards) / len(self.rewards) if self.rewards else None,
                 "peak_rss_mb": round(self.peak_rss / 2**20, 1),
@@ -358,140 +368,3 @@ class Supervisor:
         print(f"rtmba: {len(self.rewards)} episodes, mean reward "
               f"{sum(self.rewards) / len(self.rewards):.2f}; results in {self.run_dir}")
         print(f"  episodes.csv, metrics.json, services.json, config.toml, logs/ in {self.run_dir}")
-
-
-def default_run_dir(env: str, agent: str) -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{stamp}-{env}-{agent}"
-
-
-RESUME_ALLOWED = {"episodes", "timeout", "quiet", "resume"}
-
-
-def resume_from_args(args: argparse.Namespace) -> int:
-    """Continue a run: same config, same run dir; every service reloads its state."""
-    run_dir = Path(args.resume)
-    config_path = run_dir / "config.toml"
-    if not config_path.exists():
-        raise ConfigError(f"--resume {run_dir}: no config.toml there; is it a run directory?")
-    given = [k for k, v in vars(args).items()
-             if k not in RESUME_ALLOWED | {"command"} and v not in (None, False, [])]
-    if given:
-        flags = ", ".join("--" + k.replace("_", "-") for k in sorted(given))
-        raise ConfigError(f"--resume takes its settings from {config_path}; drop {flags} "
-                          "(only --episodes, --timeout and --quiet may be given)")
-    config = load(config_path)
-    episodes = args.episodes or config.env.episodes or config.run.episodes
-    data = config.model_dump(exclude_none=True)
-    data["env"]["episodes"] = episodes
-    data["run"]["dir"] = str(run_dir.resolve())
-    if args.timeout is not None:
-        data["run"]["timeout_s"] = args.timeout
-    if all(e.startswith("tcp/127.0.0.1:") for e in config.router.listen):
-        port = free_port()  # the old port may be taken by now
-        data["router"]["listen"] = [f"tcp/127.0.0.1:{port}"]
-        data["bus"]["connect"] = [f"tcp/127.0.0.1:{port}"]
-    from shared.config import build
-
-    config = build(data, str(config_path))
-    supervisor = Supervisor(config, run_dir, episodes, quiet=args.quiet,
-                            timeout_s=config.run.timeout_s, resume=True)
-    print(f"rtmba: resuming {run_dir} at episode {supervisor.episode_rows_seen + 1} "
-          f"of {episodes}", flush=True)
-    return supervisor.run()
-
-
-def planner_algorithm(base: Config, agent: str) -> str:
-    """The agent's planner, unless the file chose one TEXPLORE can also use (value iteration
-    on its forest over a discrete state space, instead of UCT)."""
-    from rtmba.cli import AGENT_PLANNERS
-
-    chosen = "algorithm" in base.planner.model_fields_set
-    if agent == "texplore" and chosen:
-        return base.planner.algorithm
-    return AGENT_PLANNERS[agent] or base.planner.algorithm
-
-
-def run_from_args(args: argparse.Namespace) -> int:
-    from rtmba.cli import AGENT_EXPLORATION, AGENT_PLANNERS, user_env_options
-    from services.env.registry import make_env
-
-    if getattr(args, "resume", None):
-        return resume_from_args(args)
-    base = load(args.config)
-    env_name = args.env or base.env.name
-    agent = args.agent or base.run.agent
-    run_dir = (Path(args.run_dir) if args.run_dir
-               else default_run_dir(re.sub(r"[^A-Za-z0-9_.\-]", "-", env_name), agent))
-    if run_dir.exists() and any(run_dir.iterdir()):
-        raise ConfigError(f"--run-dir {run_dir} exists and is not empty; choose a new directory")
-    name = args.name or re.sub(r"[^A-Za-z0-9_.\-]", "-", run_dir.name)[-64:] or "run"
-    o: dict[str, Any] = {
-        "run.name": name, "run.dir": str(run_dir.resolve()), "run.agent": agent,
-        "env.name": env_name, "learner.agent": agent,
-        "planner.algorithm": planner_algorithm(base, agent),
-        "actor.exploration": args.exploration or (
-            AGENT_EXPLORATION[agent] if base.actor.exploration == "greedy" else None),
-        "run.episodes": args.episodes, "env.episodes": args.episodes or base.run.episodes,
-        "actor.rate_hz": args.rate, "actor.rollouts": args.rollouts,
-        "env.max_steps": args.max_steps, "env.mode": args.env_mode, "env.rate_hz": args.env_rate,
-        "run.timeout_s": args.timeout,
-    }
-    options = user_env_options(args)
-    if options:
-        o["env.options"] = options
-    if args.seeds:
-        o["env.seeds_file"] = str(Path(args.seeds).resolve())
-    if args.seed is not None:
-        for section in ("run", "env", "actor", "learner", "planner"):
-            o[f"{section}.seed"] = args.seed
-    if args.port is not None or base.router.listen == ["tcp/127.0.0.1:7447"]:
-        port = args.port if args.port is not None else free_port()
-        o["router.listen"] = [f"tcp/127.0.0.1:{port}"]
-        o["bus.connect"] = [f"tcp/127.0.0.1:{port}"]
-    # Merge the overrides into the file's values and validate the whole.
-    data = base.model_dump(exclude_none=True)
-    for dotted, value in o.items():
-        if value is None:
-            continue
-        section, key = dotted.split(".")
-        data[section][key] = value
-    from shared.config import build
-
-    config = build(data, "rtmba run")
-    # Fail early on bad options, a bad description or a bad seeds file.
-    env = make_env(config.env.name, config.env.options, config.env.seed)
-    if config.env.seeds_file:
-        from services.env.sdk import read_seeds
-
-        read_seeds(config.env.seeds_file, env.spec)
-    if agent == "texplore":  # the learner's options against this env, before any process
-        from services.learner.texplore_agent import TexploreAgent
-
-        try:
-            TexploreAgent(env.spec, config.learner)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-    if config.planner.algorithm == "value_iteration" and AGENT_PLANNERS[agent]:
-        from services.planner.cores import check_tabular_options, parse_vi_options
-        from services.planner.forest_table import check_tabulable
-
-        try:
-            options = parse_vi_options(config.planner.options)
-            if agent == "texplore":
-                check_tabulable(env.spec, int(config.learner.options.get("history", 0)))
-            else:
-                check_tabular_options(options)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-    close = getattr(env, "close", None)
-    if callable(close):
-        close()
-    run_dir.mkdir(parents=True, exist_ok=True)
-    print(f"rtmba: {agent} on {env_name}, {config.env.episodes} episodes, "
-          + (f"budgeted ({config.actor.rollouts} planning updates per action)"
-             if config.actor.rollouts else f"real time at {config.actor.rate_hz:g} Hz")
-          + f"; results in {run_dir}", flush=True)
-    supervisor = Supervisor(config, run_dir, config.env.episodes or 1, quiet=args.quiet,
-                            timeout_s=config.run.timeout_s)
-    return supervisor.run()

@@ -10,14 +10,6 @@ from typing import Any
 
 from shared.config import Config, ConfigError, load
 
-# The planner each agent uses; None: the learner publishes the policy itself.
-AGENT_PLANNERS: dict[str, str | None] = {"rmax": "value_iteration", "texplore": "uct",
-                                         "qlearning": None, "sarsa": None, "dyna": None}
-# How the actor explores for each agent (docs/algorithms.md): the model-based agents explore
-# through their models, the model-free ones epsilon-greedy 0.1.
-AGENT_EXPLORATION = {"rmax": "greedy", "texplore": "greedy", "qlearning": "epsilon",
-                     "sarsa": "epsilon", "dyna": "epsilon"}
-
 
 def _key_value(text: str) -> tuple[str, str]:
     key, sep, value = text.partition("=")
@@ -63,18 +55,6 @@ def _user_env_args(p: argparse.ArgumentParser) -> None:
                         "or package.module:function")
 
 
-def user_env_options(args: argparse.Namespace) -> dict[str, str]:
-    """``--env-opt`` plus the adapter flags, as env options."""
-    options = dict(args.env_opt)
-    for key, value in args.range:
-        options[f"range.{key}"] = value
-    if args.bins is not None:
-        options["bins"] = str(args.bins)
-    if args.decode:
-        options["decode"] = args.decode
-    return options
-
-
 def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="TOML configuration file (see deploy/single-host.toml)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -101,17 +81,39 @@ def build_parser() -> argparse.ArgumentParser:
                         "reference (rtmba summary --help)")
     sub.add_parser("heatmap", add_help=False,
                    help="a PNG of where the agent went in a run (rtmba heatmap --help)")
-    run = sub.add_parser("run", help="start a router and all four services; run N episodes")
+    sub.add_parser("agents", add_help=False,
+                   help="the agents, their parts and every option (rtmba agents --help)")
+    run = sub.add_parser("run", help="start a router and all four services (or, with --local, "
+                                     "the same agent in one process); run N episodes")
     run.add_argument("--config", help="TOML configuration file; flags override it")
     run.add_argument("--env", help="environment: a built-in name (taxi), "
                                    "package.module:factory, or gym:ID")
     run.add_argument("--env-opt", action="append", type=_key_value, default=[],
                      metavar="KEY=VALUE", help="environment option, e.g. deterministic=true")
-    run.add_argument("--agent", choices=sorted(AGENT_PLANNERS),
-                     help="agent (default rmax); qlearning, sarsa and dyna run no planner")
+    run.add_argument("--agent", metavar="NAME",
+                     help="agent (default rmax): rmax, texplore, qlearning, sarsa, dyna, ... "
+                          "(rtmba agents lists them)")
+    run.add_argument("--local", action="store_true",
+                     help="run the agent in this one process: no router, no services; the "
+                          "same run directory (budgeted runs give the bus's episodes)")
+    run.add_argument("--planner", metavar="NAME",
+                     help="planner instead of the agent's own, where its model suits it "
+                          "(texplore: value_iteration over a small discrete state space)")
+    run.add_argument("--learner-opt", action="append", type=_key_value, default=[],
+                     metavar="KEY=VALUE", help="learner option, e.g. n_trees=10 (repeatable; "
+                                               "rtmba agents lists them)")
+    run.add_argument("--planner-opt", action="append", type=_key_value, default=[],
+                     metavar="KEY=VALUE", help="planner option, e.g. exploration=ee "
+                                               "(repeatable; rtmba agents lists them)")
+    run.add_argument("--set", action="append", type=_key_value, default=[],
+                     metavar="SECTION.KEY=VALUE",
+                     help="any config key, e.g. planner.gamma=0.95 or actor.epsilon=0.05 "
+                          "(repeatable; docs/configuration.md)")
     run.add_argument("--exploration", choices=["greedy", "epsilon", "boltzmann"],
                      help="how the actor picks actions (default: the agent's own)")
     run.add_argument("--episodes", type=_positive_int, help="stop after this many episodes")
+    run.add_argument("--steps", type=_positive_int, metavar="N",
+                     help="stop after N steps in all (a continuing task's lifetime)")
     run.add_argument("--seed", type=int, help="random seed for every service")
     timing = run.add_mutually_exclusive_group()
     timing.add_argument("--rate", type=_positive_float, metavar="HZ",
@@ -173,15 +175,15 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(learner)
     learner.add_argument("--id")
     learner.add_argument("--env-id")
-    learner.add_argument("--agent", choices=sorted(AGENT_PLANNERS))
+    learner.add_argument("--agent", metavar="NAME", help="the agent whose learner runs")
     learner.add_argument("--seed", type=int)
 
     planner = sub.add_parser("planner", help="planning")
     _bus_args(planner)
     planner.add_argument("--id")
     planner.add_argument("--env-id")
-    planner.add_argument("--algorithm",
-                         choices=sorted({p for p in AGENT_PLANNERS.values() if p}))
+    planner.add_argument("--algorithm", metavar="NAME",
+                         help="value_iteration or uct (rtmba agents lists the planners)")
     planner.add_argument("--seed", type=int)
     return parser
 
@@ -218,6 +220,8 @@ def service_config(args: argparse.Namespace) -> Config:
         o.update({"env.id": args.id, "env.name": name, "env.mode": args.mode,
                   "env.rate_hz": args.rate, "env.max_steps": args.max_steps,
                   "env.episodes": args.episodes, "env.seed": args.seed})
+        from deploy.run_config import user_env_options
+
         options = user_env_options(args)
         if options:
             o["env.options"] = options
@@ -283,11 +287,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         from rtmba.heatmap import main as heatmap_main
 
         return heatmap_main(argv[1:])
+    if argv and argv[0] == "agents":
+        from rtmba.agents_cli import main as agents_main
+
+        return agents_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         if args.command == "run":
-            from deploy.supervisor import run_from_args
+            from deploy.run_config import run_from_args
 
             return run_from_args(args)
         return run_service(args)

@@ -21,39 +21,11 @@ from pydantic import (
 )
 
 from shared.keys import check_name
+from shared.options import close_match, parse_bool  # noqa: F401 - parse_bool re-exported
 
-_TRUE = frozenset({"true", "1", "yes", "on"})
-_FALSE = frozenset({"false", "0", "no", "off"})
-
-
-def parse_bool(text: str) -> bool:
-    """A boolean option given as text; ValueError for anything but the usual spellings."""
-    t = text.strip().lower()
-    if t in _TRUE:
-        return True
-    if t in _FALSE:
-        return False
-    raise ValueError(f"expected one of {sorted(_TRUE | _FALSE)}")
-
-def typed_options(raw: dict[str, Any], kinds: dict[str, Any], section: str,
-                  owner: str) -> dict[str, Any]:
-    """``raw`` converted by ``kinds`` (per key a type or a parsing function; a bool may be
-    given as text); ValueError naming ``section.key`` for an unknown key or a bad value."""
-    out: dict[str, Any] = {}
-    for key, value in raw.items():
-        if key not in kinds:
-            raise ValueError(f"{section}.{key}: unknown option for {owner} "
-                             f"(allowed: {', '.join(sorted(kinds))})")
-        kind = kinds[key]
-        try:
-            out[key] = parse_bool(value) if kind is bool and isinstance(value, str) \
-                else kind(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{section}.{key}: {value!r} is not a {kind.__name__}") from None
-    return out
-
-
-AgentName = Literal["rmax", "texplore", "qlearning", "sarsa", "dyna"]
+# The registry (services/agents.py) checks agent names, planner names and their options
+# before anything starts; a config only says which.
+AGENT_HELP = "an agent of `rtmba agents` (rmax, texplore, qlearning, sarsa, dyna, ...)"
 
 
 class ConfigError(ValueError):
@@ -198,6 +170,9 @@ class EnvConfig(Section):
     max_steps: int = Field(default=1000, ge=1, le=10_000_000,
                            description="per-episode step cap, a non-terminal end")
     episodes: int | None = Field(default=None, ge=1, description="stop after this many")
+    total_steps: int | None = Field(
+        default=None, ge=1, description="stop after this many steps in all (the episode "
+        "under way ends there, cut off)")
     seed: int = Field(default=0, description="episode e starts from seed * 1000003 + e")
     lockstep_timeout_s: float = Field(
         default=1.0, gt=0, le=3600, description="re-publish the observation if no action"
@@ -266,16 +241,11 @@ class LearnerConfig(Section):
     """Model learning (or the policy itself, for model-free agents)."""
 
     id: str = Field(default="learner0", description="learner id: the key chunk model/<id>")
-    agent: AgentName = Field(default="rmax", description="which learner runs")
-    known_count: int = Field(default=5, ge=1, le=10_000,
-                             description="R-Max: a pair is known after this many visits")
+    agent: str = Field(default="rmax", min_length=1, description=AGENT_HELP)
     seed: int = Field(default=0, description="bagging and tree randomness")
     options: dict[str, Any] = Field(
-        default_factory=dict, description="agent options (texplore: n_trees, skip_prob, "
-        "bag_prob, relative, history, m5, continuous_reward, smooth_k, leaf_shrink (C4.5 "
-        "leaves shrunk towards their parents with this weight; 0: raw counts), joint (the "
-        "state's change learned as one outcome, not per feature; discrete features only); "
-        "qlearning/sarsa/dyna: their constructor's)")
+        default_factory=dict, description="the agent's learner options (see the tables "
+        "below, and `rtmba agents`)")
 
     @field_validator("id")
     @classmethod
@@ -287,28 +257,17 @@ class PlannerConfig(Section):
     """Planning on the learner's model."""
 
     id: str = Field(default="planner0", description="planner id: the key chunk policy/<id>")
-    algorithm: Literal["value_iteration", "uct"] = Field(
-        default="value_iteration", description="value iteration (R-Max's model; or TEXPLORE's "
-        "forest, tabulated over the discrete states it reaches) or UCT (TEXPLORE's default). "
-        "`rtmba run` picks the agent's own unless the file sets it for texplore")
+    algorithm: str = Field(
+        default="value_iteration", min_length=1, description="value_iteration or uct; "
+        "`rtmba run` uses the agent's own unless the file or --planner chooses another its "
+        "model suits")
     gamma: float = Field(default=0.99, gt=0.0, lt=1.0, description="discount")
     tolerance: float = Field(default=1e-4, gt=0.0, le=1.0,
                              description="value iteration stops below this change")
     seed: int = Field(default=0, description="rollout randomness")
     options: dict[str, Any] = Field(
-        default_factory=dict, description="uct: exploration (greedy, epsilon, vanir), "
-        "variance, novelty, lam, max_depth, slice_s, history, neighbours, "
-        "max_states (the search table's bound; least recently reached states are dropped), "
-        "exact_k (plan with experienced rewards, weight n / (n + k)), vanir_scale (mean: "
-        "VANIR's measures averaged over features, the reference's scale; or sum), "
-        "ee_known (explicit exploration only in states visited for real), vanir_known (VANIR's "
-        "bonuses too), exact_stays "
-        "(the root's certain no-ops valued as reward + gamma V(s), not by rollouts), coupled "
-        "(a rollout step's features sampled with one shared draw, likeliest outcomes "
-        "together). value_iteration: max_states (the table's bound, 20000); with the texplore "
-        "learner also exploration (greedy or ee), ee_visits, ee_reward, ee_noop, exact_k, as "
-        "for uct, and ee_unsure (explicit exploration also of untried pairs whose expected "
-        "reward the trees split on)")
+        default_factory=dict, description="the planner's options (see the tables below, "
+        "and `rtmba agents`)")
 
     @field_validator("id")
     @classmethod
@@ -321,7 +280,7 @@ class RunConfig(Section):
 
     name: str = Field(default="default", description="key prefix rtmba/<name>/")
     dir: str | None = Field(default=None, description="results, logs and checkpoints")
-    agent: AgentName = Field(default="rmax", description="the agent of `rtmba run`")
+    agent: str = Field(default="rmax", min_length=1, description="the agent of `rtmba run`")
     episodes: int = Field(default=100, ge=1, description="`rtmba run` stops after these")
     seed: int = Field(default=0, description="`rtmba run --seed` sets every service's")
     timeout_s: float | None = Field(default=None, gt=0, description="stop the run after this")
@@ -341,16 +300,25 @@ class Config(Section):
     learner: LearnerConfig = Field(default_factory=LearnerConfig)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
 
-    @model_validator(mode="after")
-    def _same_history(self) -> Config:
-        # TEXPLORE's model and planner must agree on the k past actions in the state.
-        if self.learner.agent == "texplore":
-            learned = self.learner.options.get("history", 0)
-            planned = self.planner.options.get("history", 0)
-            if learned != planned:
-                raise ValueError(f"learner.options.history = {learned} but "
-                                 f"planner.options.history = {planned}; set both the same")
-        return self
+
+def _unknown_key(loc: tuple[Any, ...]) -> str:
+    """What to say of a key no section has: the closest valid key, or where such keys go."""
+    model: Any = Config
+    for part in loc[:-1]:
+        field = model.model_fields.get(str(part)) if isinstance(model, type) else None
+        model = field.annotation if field is not None else None
+        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+            model = None
+            break
+    key = str(loc[-1])
+    if model is not None:
+        near = close_match(key, model.model_fields)
+        if near is not None:
+            return f"unknown key; did you mean {near!r}?"
+    if len(loc) == 2 and loc[0] in ("learner", "planner", "run"):
+        return ("unknown key; an agent's options go in [learner.options] or [planner.options] "
+                "(rtmba agents lists them)")
+    return "unknown key (check the spelling; see docs/configuration.md)"
 
 
 def explain(error: ValidationError, source: str = "config") -> str:
@@ -360,7 +328,7 @@ def explain(error: ValidationError, source: str = "config") -> str:
         key = ".".join(str(p) for p in item["loc"]) or "(top level)"
         msg = item["msg"]
         if item["type"] == "extra_forbidden":
-            msg = "unknown key (check the spelling; see docs/configuration.md)"
+            msg = _unknown_key(item["loc"])
         elif "input" in item and item["type"] not in {"missing"}:
             shown = repr(item["input"])
             msg = f"{msg} (got {shown[:80]})"

@@ -137,6 +137,8 @@ class Experience(Message):
     truncated: bool = False
     seed: bool = False
     model_version: int = Field(default=-1, description="model the action came from (-1: none)")
+    obs_seq: int = Field(default=-1, ge=-1,
+                         description="the env's seq of the observation s2 arrived in (-1: none)")
 
     @model_validator(mode="after")
     def _same_length(self) -> Experience:
@@ -163,6 +165,9 @@ class ModelSnapshot(Message):
     version: int = Field(ge=0)
     experience_seq: int = Field(ge=-1, description="highest contiguous actor seq learned")
     learned: int = Field(ge=0)
+    obs_seq: int = Field(default=-1, ge=-1, description="the newest env observation whose "
+                         "transition is learned (-1: none): a budgeted planner plans from a "
+                         "root once the model has learned the step into it")
     model: dict[str, Any] | None = None
     t: FiniteFloat = 0.0
 

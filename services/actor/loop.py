@@ -26,7 +26,7 @@ from services.actor.clock import SpinMargin, sleep_until
 from services.actor.experience_sender import ExperienceSender
 from services.actor.policy_table import PolicyTable, Row
 from services.actor.tick_board import TickBoard, pin_this_thread, ticker_cpus
-from services.learner.exploration import explore
+from shared.choice import best_actions, explore
 from shared.config import ActorConfig
 from shared.experience_log import ExperienceLog
 from shared.messages import Action, Observation, Policy
@@ -106,6 +106,7 @@ class ActorLoop:
             "a": obs.last_action, "r": obs.reward, "s2": obs.state,
             "terminal": obs.terminated, "truncated": obs.truncated,
             "model_version": answer.model_version if answer and answer.seq == prev.seq else -1,
+            "obs_seq": obs.seq,
         }
 
     def on_policy(self, msg: Policy, backfill: bool = False) -> None:
@@ -121,16 +122,10 @@ class ActorLoop:
 
     # -- choosing ----------------------------------------------------------------------
 
-    def _greedy(self, q: np.ndarray) -> int:
-        best = np.flatnonzero(q >= q.max() - 1e-12)
-        return int(best[0] if len(best) == 1 else self.rng.choice(best))
-
     def _choose(self, q: np.ndarray) -> int:
         kind = self.cfg.exploration
-        if kind == "greedy":
-            return self._greedy(q)
         choice = explore(q, self.rng, kind, self.cfg.epsilon, self.cfg.tau)
-        if q[choice] < q.max():
+        if kind != "greedy" and choice not in best_actions(q):
             self.metrics.inc("exploratory_actions")
         return choice
 

@@ -177,7 +177,8 @@ class EnvService:
         log.info("serving %s (%s) as %s; %d episodes so far", self.spec.name, cfg.mode, cfg.id,
                  self.episodes.rows)
         while not self.rt.stop.is_set():
-            if cfg.episodes is not None and self.episodes.rows >= cfg.episodes:
+            if (cfg.episodes is not None and self.episodes.rows >= cfg.episodes) or (
+                    cfg.total_steps is not None and self.episodes.total_steps >= cfg.total_steps):
                 self.rt.metrics.set("done", True)
                 self.rt.stop.wait(0.5)
                 continue
@@ -208,7 +209,10 @@ class EnvService:
                     break
                 state, reward, terminated, env_truncated, _ = self.env.step(act.action)
                 step += 1
-                truncated = (env_truncated or step >= cfg.max_steps) and not terminated
+                budget_spent = (cfg.total_steps is not None
+                                and self.episodes.total_steps + step >= cfg.total_steps)
+                truncated = (env_truncated or step >= cfg.max_steps or budget_spent) \
+                    and not terminated
                 self.seq += 1
                 self.rt.metrics.inc("steps")
                 obs = self._publish(state, episode, step, reward, bool(terminated),

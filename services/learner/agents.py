@@ -1,11 +1,9 @@
-"""The learners a learner service can run, behind one small interface."""
+"""The interface every model learner (or model-free agent) offers the learner service."""
 
 from __future__ import annotations
 
 from typing import Any, Protocol
 
-from shared.config import LearnerConfig
-from shared.description import EnvSpec
 from shared.transition import Transition
 
 
@@ -26,57 +24,20 @@ def publishes_policy(agent: Any) -> bool:
                                                                   False))
 
 
-class RMaxAgent:
-    name = "rmax"
-
-    def __init__(self, spec: EnvSpec, cfg: LearnerConfig) -> None:
-        from services.learner.rmax import RMaxModel
-
-        self.model = RMaxModel(spec, known_count=cfg.known_count)
-
-    def absorb(self, batch: list[Transition]) -> bool:
-        changed = False
-        for t in batch:
-            changed |= self.model.add(t)
-        return changed
-
-    def snapshot(self) -> dict[str, Any]:
-        return self.model.snapshot().to_dict()
-
-
-def _with_options(cls: type, spec: EnvSpec, cfg: LearnerConfig, **fixed: Any) -> Any:
-    """Build ``cls(spec, **options)``; an option it does not take is named in the error."""
-    import inspect
-
-    params = inspect.signature(cls).parameters
-    allowed = sorted(p for p in params if p not in {"spec", "seed", *fixed})
-    for key in cfg.options:
-        if key not in params or key in {"spec", "seed"}:
-            raise ValueError(f"learner.options.{key}: unknown option for {cfg.agent} "
-                             f"(allowed: {', '.join(allowed)})")
-    try:
-        return cls(spec, seed=cfg.seed, **{**cfg.options, **fixed})
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"learner.options for {cfg.agent}: {exc}") from None
-
-
-def make_agent(spec: EnvSpec, cfg: LearnerConfig) -> LearnerAgent:
-    if cfg.agent == "rmax":
-        return RMaxAgent(spec, cfg)
-    if cfg.agent == "qlearning":
-        from services.learner.qlearning import QLearningAgent
-
-        return _with_options(QLearningAgent, spec, cfg)
-    if cfg.agent == "sarsa":
-        from services.learner.sarsa import SarsaLambdaAgent
-
-        return _with_options(SarsaLambdaAgent, spec, cfg)
-    if cfg.agent == "dyna":
-        from services.learner.dyna import DynaAgent
-
-        return _with_options(DynaAgent, spec, cfg)
-    if cfg.agent == "texplore":
-        from services.learner.texplore_agent import TexploreAgent
-
-        return TexploreAgent(spec, cfg)
-    raise ValueError(f"learner.agent: unknown agent {cfg.agent!r}")
+def absorb(agent: LearnerAgent, batch: list[Transition]) -> bool:
+    """``agent`` learns ``batch`` in order; True when its model changed. An agent with
+    ``end_episode`` (SARSA pairs each experience with the next one's action) has each
+    episode cut by the step cap closed explicitly."""
+    end_episode = getattr(agent, "end_episode", None)
+    if end_episode is None:
+        return agent.absorb(batch)
+    changed, part = False, []
+    for t in batch:
+        part.append(t)
+        if t.truncated:
+            changed |= agent.absorb(part)
+            changed |= bool(end_episode())
+            part = []
+    if part:
+        changed |= agent.absorb(part)
+    return changed

@@ -19,14 +19,16 @@ table.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
 
 import numba as nb
 import numpy as np
 
-from services.learner.exploration import explore
 from services.learner.qlearning import TabularQ, _check_transition
+from shared.choice import explore
 from shared.description import EnvSpec
+from shared.options import keyword_arguments, option
 from shared.transition import Transition
 
 _INITIAL_PAIRS = 256
@@ -56,6 +58,23 @@ def _simulate(q: np.ndarray, pair_row: np.ndarray, pair_act: np.ndarray, pair_n:
         touched[row] = True
 
 
+@dataclass(frozen=True)
+class DynaOptions:
+    """Dyna-Q (learner.options)."""
+
+    alpha: float = option(0.3, "step size", gt=0, le=1)
+    gamma: float = option(0.99, "discount", ge=0, lt=1)
+    epsilon: float = option(0.1, "epsilon-greedy's chance of a uniform action", ge=0, le=1)
+    k: int = option(1000, "simulated updates from the learned model per real step", ge=0)
+    nstates: int | tuple[int, ...] | None = option(
+        None, "bins per continuous feature (none: 10 where a feature is continuous)", ge=1)
+    reservoir: int = option(32, "next states kept per state-action", ge=1)
+    q0: float = option(0.0, "initial action value")
+    exploration: Literal["greedy", "epsilon", "boltzmann"] = option(
+        "epsilon", "the policy its own act() follows (the actor's exploration on the bus)")
+    tau: float = option(0.2, "Boltzmann temperature", gt=0)
+
+
 class DynaAgent:
     """Dyna-Q over a table; see the module docstring. Defaults as Q-learning's (alpha 0.3,
     gamma 0.99, epsilon-greedy 0.1, Q from 0) plus ``k = 1000`` simulated updates."""
@@ -63,6 +82,12 @@ class DynaAgent:
     name = "dyna"
     is_model_free = False  # it learns a model ...
     publishes_policy = True  # ... but plans inside absorb: its Q goes straight to the actor
+    Options: ClassVar[type] = DynaOptions
+
+    @classmethod
+    def from_options(cls, spec: EnvSpec, options: Any, seed: int | None = 0) -> Any:
+        """Built from its options class (the registry's way)."""
+        return cls(spec, seed=seed, **keyword_arguments(options))
 
     def __init__(self, spec: EnvSpec, alpha: float = 0.3, gamma: float = 0.99,
                  epsilon: float = 0.1, k: int = 1000, nstates: int | Sequence[int] | None = None,

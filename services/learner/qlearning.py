@@ -16,13 +16,15 @@ last call, :meth:`q_values` their rows.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from services.learner.exploration import explore
 from services.learner.tile_coding import Binner, TileCoder
+from shared.choice import explore
 from shared.description import EnvSpec
+from shared.options import keyword_arguments, option
 from shared.transition import Transition
 
 _INITIAL_ROWS = 256
@@ -186,6 +188,27 @@ class _Touched:
         return out
 
 
+@dataclass(frozen=True)
+class QLearningOptions:
+    """Q-learning (learner.options)."""
+
+    alpha: float = option(0.3, "step size (divided over the tilings with tile coding)",
+                          gt=0, le=1)
+    gamma: float = option(0.99, "discount of the learning target", ge=0, lt=1)
+    epsilon: float = option(0.1, "epsilon-greedy's chance of a uniform action", ge=0, le=1)
+    nstates: int | tuple[int, ...] | None = option(
+        None, "bins per continuous feature for a table (none: tile coding there)", ge=1)
+    tilings: int | None = option(None, "tile coding with this many tilings (none: a table, "
+                                       "or 10 tilings with continuous features)", ge=1)
+    tiles: int | tuple[int, ...] = option(10, "tiles per continuous feature and tiling", ge=1)
+    hash_size: int | None = option(None, "hash the tiles into this many weights (none: all)",
+                                   ge=1)
+    q0: float = option(0.0, "initial action value")
+    exploration: Literal["greedy", "epsilon", "boltzmann"] = option(
+        "epsilon", "the policy its own act() follows (the actor's exploration on the bus)")
+    tau: float = option(0.2, "Boltzmann temperature", gt=0)
+
+
 class QLearningAgent:
     """Q-learning over a table (discrete or ``nstates``-binned features) or tile codes.
 
@@ -199,6 +222,12 @@ class QLearningAgent:
     name = "qlearning"
     is_model_free = True
     publishes_policy = True  # no planner: its Q rows go straight to the actor
+    Options: ClassVar[type] = QLearningOptions
+
+    @classmethod
+    def from_options(cls, spec: EnvSpec, options: Any, seed: int | None = 0) -> Any:
+        """Built from its options class (the registry's way)."""
+        return cls(spec, seed=seed, **keyword_arguments(options))
 
     def __init__(self, spec: EnvSpec, alpha: float = 0.3, gamma: float = 0.99,
                  epsilon: float = 0.1, nstates: int | Sequence[int] | None = None,

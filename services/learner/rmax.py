@@ -6,11 +6,13 @@ planner (:mod:`services.planner.value_iteration`).
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
 from shared.description import EnvSpec
+from shared.options import option
 from shared.snapshots.tabular import TabularModel, state_key
 from shared.transition import Transition
 
@@ -255,3 +257,31 @@ class RMaxModel:
             pend[ds] = pend.get(ds, 0) + c
         for s, a in np.argwhere(known).tolist():
             self._make_known(s, a)
+
+
+@dataclass(frozen=True)
+class RMaxOptions:
+    """R-Max's counts (learner.options)."""
+
+    known_count: int = option(5, "a state-action is known after this many visits (m)",
+                              ge=1, le=10_000)
+
+
+class RMaxAgent:
+    """R-Max behind the learner service's interface: its model goes to value iteration."""
+
+    name = "rmax"
+    model_kind: ClassVar[str] = "tabular"
+    Options: ClassVar[type] = RMaxOptions
+
+    def __init__(self, spec: EnvSpec, options: RMaxOptions, seed: int = 0) -> None:
+        self.model = RMaxModel(spec, known_count=options.known_count)
+
+    def absorb(self, batch: list[Transition]) -> bool:
+        changed = False
+        for t in batch:
+            changed |= self.model.add(t)
+        return changed
+
+    def snapshot(self) -> dict[str, Any]:
+        return self.model.snapshot().to_dict()

@@ -29,14 +29,35 @@ to 1 (not incremented); all traces decay by gamma * lambda per step and are drop
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from services.learner.exploration import explore
 from services.learner.qlearning import TileQ, _check_transition, _Touched
+from shared.choice import boltzmann_probs, explore
 from shared.description import EnvSpec
+from shared.options import keyword_arguments, option
 from shared.transition import Transition
+
+
+@dataclass(frozen=True)
+class SarsaOptions:
+    """SARSA(lambda) with tile coding (learner.options)."""
+
+    alpha: float = option(0.3, "step size, divided over the tilings", gt=0, le=1)
+    gamma: float = option(0.99, "discount", ge=0, lt=1)
+    lam: float = option(0.9, "trace decay lambda", ge=0, le=1)
+    epsilon: float = option(0.1, "epsilon-greedy's chance of a uniform action", ge=0, le=1)
+    tilings: int = option(10, "tilings of the tile coder", ge=1)
+    tiles: int | tuple[int, ...] = option(10, "tiles per continuous feature and tiling", ge=1)
+    hash_size: int | None = option(None, "hash the tiles into this many weights (none: all)",
+                                   ge=1)
+    q0: float = option(0.0, "initial action value")
+    trace_cutoff: float = option(0.01, "traces below this are dropped", ge=0, lt=1)
+    exploration: Literal["greedy", "epsilon", "boltzmann"] = option(
+        "epsilon", "the policy its target's expectation follows (the actor's on the bus)")
+    tau: float = option(0.2, "Boltzmann temperature", gt=0)
 
 
 class SarsaLambdaAgent:
@@ -49,6 +70,12 @@ class SarsaLambdaAgent:
     name = "sarsa"
     is_model_free = True
     publishes_policy = True  # no planner: its Q rows go straight to the actor
+    Options: ClassVar[type] = SarsaOptions
+
+    @classmethod
+    def from_options(cls, spec: EnvSpec, options: Any, seed: int | None = 0) -> Any:
+        """Built from its options class (the registry's way)."""
+        return cls(spec, seed=seed, **keyword_arguments(options))
 
     def __init__(self, spec: EnvSpec, alpha: float = 0.3, gamma: float = 0.99,
                  lam: float = 0.9, epsilon: float = 0.1, tilings: int = 10,
@@ -95,8 +122,6 @@ class SarsaLambdaAgent:
     def _expected_value(self, q_row: np.ndarray) -> float:
         # The epsilon-greedy policy's expectation (greedy ties share the greedy mass).
         if self.exploration == "boltzmann":
-            from services.learner.exploration import boltzmann_probs
-
             return float(boltzmann_probs(q_row, self.tau) @ q_row)
         eps = self.epsilon if self.exploration == "epsilon" else 0.0
         return float((1.0 - eps) * q_row.max() + eps * q_row.mean())

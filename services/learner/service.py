@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from services.learner.agents import make_agent, publishes_policy
+from services.agents import make_learner
+from services.learner.agents import absorb, publishes_policy
 from shared.config import BusConfig, LearnerConfig
 from shared.description import EnvSpec
 from shared.experience_log import ExperienceLog
@@ -50,6 +51,7 @@ class LearnerService:
         self.pending: dict[str, dict[int, Experience]] = defaultdict(dict)
         self._gap_asked: dict[str, float] = {}
         self.version = 0
+        self.obs_seq = -1  # the newest env observation whose transition is learned
         self.latest: ModelSnapshot | None = None
 
     # -- start -------------------------------------------------------------------------
@@ -59,7 +61,7 @@ class LearnerService:
         if spec is None:
             return False
         self.spec = spec
-        self.agent = make_agent(spec, self.cfg)
+        self.agent = make_learner(spec, self.cfg)
         state_dir = self.rt.state_dir()
         self.version_path: Path | None = state_dir / "version.json" if state_dir else None
         self.checkpoint = ExperienceLog(state_dir / "learned.log" if state_dir else None,
@@ -136,7 +138,8 @@ class LearnerService:
             if r["actor_id"] != SEED_SOURCE:
                 self.contiguous[r["actor_id"]] = max(self.contiguous[r["actor_id"]], r["aseq"])
             batch.append(experience_to_transition(r))
-        self.agent.absorb(batch)
+            self.obs_seq = max(self.obs_seq, int(r.get("obs_seq", -1)))
+        absorb(self.agent, batch)
         if self.version_path is not None and self.version_path.exists():
             self.version = int(json.loads(self.version_path.read_text())["version"])
         self.rt.metrics.counters["learned"] = len(batch)
@@ -211,23 +214,12 @@ class LearnerService:
             self.checkpoint.append({
                 "seq": self.checkpoint.next_seq, "actor_id": actor, "aseq": aseq,
                 "s": exp.s, "a": exp.a, "r": exp.r, "s2": exp.s2, "terminal": exp.terminal,
-                "truncated": exp.truncated,
+                "truncated": exp.truncated, "obs_seq": exp.obs_seq,
             })
         started = time.perf_counter()
-        end_episode = getattr(self.agent, "end_episode", None)
-        if end_episode is not None:
-            # SARSA pairs each experience with the next one's action: an episode cut by
-            # the step cap must be closed explicitly.
-            changed, part = False, []
-            for (exp, _, _), t in zip(items, batch, strict=True):
-                part.append(t)
-                if exp.truncated:
-                    changed |= self.agent.absorb(part)
-                    changed |= bool(end_episode())
-                    part = []
-            changed |= self.agent.absorb(part) if part else False
-        else:
-            changed = self.agent.absorb(batch)
+        changed = absorb(self.agent, batch)
+        for exp, _, _ in items:
+            self.obs_seq = max(self.obs_seq, exp.obs_seq)
         self.rt.metrics.observe("update_ms", (time.perf_counter() - started) * 1e3)
         self.rt.metrics.inc("learned", len(batch))
         self.rt.metrics.inc("updates")
@@ -241,7 +233,7 @@ class LearnerService:
             self.latest = ModelSnapshot(
                 run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
                 version=self.version, experience_seq=seq, learned=learned,
-                model=self.agent.snapshot(), t=time.time(),
+                obs_seq=self.obs_seq, model=self.agent.snapshot(), t=time.time(),
             )
             self.model_pub.put(self.latest)
             self.rt.metrics.inc("model_versions")
@@ -250,11 +242,13 @@ class LearnerService:
         else:
             self.model_pub.put(ModelSnapshot(
                 run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
-                version=self.version, experience_seq=seq, learned=learned, t=time.time(),
+                version=self.version, experience_seq=seq, learned=learned,
+                obs_seq=self.obs_seq, t=time.time(),
             ))
             if self.latest is not None:
                 self.latest.experience_seq = seq
                 self.latest.learned = learned
+                self.latest.obs_seq = self.obs_seq
 
     def run(self) -> None:
         self._ask_for_missed()

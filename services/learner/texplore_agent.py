@@ -1,50 +1,52 @@
-"""TEXPLORE's model learner behind the learner service's interface."""
+"""TEXPLORE's model learner behind the learner service's interface, and its options."""
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar, Literal
 
-from shared.config import LearnerConfig, typed_options
+from services.learner.texplore import TexploreModel
 from shared.description import EnvSpec
+from shared.options import option
 from shared.transition import Transition
 
-# learner.options keys and their types; anything else is refused by name.
-OPTIONS: dict[str, type] = {"n_trees": int, "skip_prob": float, "bag_prob": float,
-                            "relative": bool, "history": int, "m5": str,
-                            "continuous_reward": bool, "smooth_k": float, "leaf_shrink": float,
-                            "joint": bool}
-# m5: "auto" (M5 regression trees for features marked discrete=False), "none", "all";
-# continuous_reward: an M5 forest for the reward too; smooth_k: M5 smoothing (0: none);
-# leaf_shrink: C4.5 leaves' distributions shrunk towards their parents' with weight k;
-# joint: the state's change learned as one outcome (discrete features only).
 
+@dataclass(frozen=True)
+class TexploreOptions:
+    """TEXPLORE's random-forest model (learner.options)."""
 
-def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
-    out = typed_options(raw, OPTIONS, "learner.options", "texplore")
-    if "n_trees" in out and out["n_trees"] < 1:
-        raise ValueError("learner.options.n_trees: must be at least 1")
-    if out.get("m5", "auto") not in ("auto", "none", "all"):
-        raise ValueError(f"learner.options.m5: {out['m5']!r} is not one of auto, none, all")
-    if out.get("history", 0) < 0:
-        raise ValueError("learner.options.history: must be >= 0")
-    if out.get("leaf_shrink", 0.0) < 0:
-        raise ValueError("learner.options.leaf_shrink: must be >= 0")
-    for key in ("skip_prob", "bag_prob"):
-        if key in out and not 0.0 <= out[key] <= 1.0:
-            raise ValueError(f"learner.options.{key}: must be in [0, 1]")
-    return out
+    n_trees: int = option(5, "trees per forest (each output has its own forest)", ge=1)
+    skip_prob: float = option(0.2, "chance a tree skips an experience entirely", ge=0, le=1)
+    bag_prob: float = option(0.55, "chance a tree takes an experience it does not skip",
+                             ge=0, le=1)
+    relative: bool = option(True, "predict each feature's change (s2 - s), not s2 itself")
+    history: int = option(0, "last k actions in the model's input (planner.history the same)",
+                          ge=0, le=16)
+    m5: Literal["auto", "none", "all"] = option(
+        "auto", "M5 regression trees for continuous features (auto), none, or every feature")
+    continuous_reward: bool | None = option(
+        None, "an M5 forest for the reward (none: when the env declares it real-valued)")
+    smooth_k: float = option(0.0, "M5 smoothing constant (0: none)", ge=0)
+    leaf_shrink: float = option(0.0, "C4.5 leaves shrunk towards their parents with this "
+                                     "weight (0: raw counts)", ge=0)
+    joint: bool = option(False, "the state's change learned as one outcome, not per feature "
+                                "(discrete features only)")
 
 
 class TexploreAgent:
     name = "texplore"
+    model_kind: ClassVar[str] = "forest"
+    Options: ClassVar[type] = TexploreOptions
 
-    def __init__(self, spec: EnvSpec, cfg: LearnerConfig) -> None:
-        from services.learner.texplore import TexploreModel
-
-        opts = parse_options(cfg.options)
+    def __init__(self, spec: EnvSpec, options: TexploreOptions, seed: int = 0) -> None:
+        kwargs: dict[str, Any] = asdict(options)
         # Unless told, regress the reward when the env says it is real-valued.
-        opts.setdefault("continuous_reward", spec.reward_continuous)
-        self.model = TexploreModel(spec, seed=cfg.seed, **opts)
+        if kwargs["continuous_reward"] is None:
+            kwargs["continuous_reward"] = spec.reward_continuous
+        try:
+            self.model = TexploreModel(spec, seed=seed, **kwargs)
+        except ValueError as exc:
+            raise ValueError(f"learner.options: {exc}") from None
 
     def absorb(self, batch: list[Transition]) -> bool:
         if not batch:

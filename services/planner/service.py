@@ -1,4 +1,11 @@
-"""Planner service: newest model + the actor's current state in, action values out."""
+"""Planner service: newest model + the actor's current state in, action values out.
+
+Real time: plans continuously from the newest root on the newest model. Budgeted: plans
+once per root, on the first model that has learned the step into that root (the model's
+``obs_seq`` reaches the root's last transition), so the actor's K planning updates are all
+made on the model it acts with; after ``COVER_WAIT_S`` without such a model (an
+experience lost, a restarted actor) it plans on the model it has.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +15,15 @@ import time
 import numpy as np
 import psutil
 
+from services.agents import make_planner
 from services.planner.action_history import ActionHistory
-from services.planner.cores import make_core
 from services.planner.taken_pairs import TakenPairs
 from shared.config import BusConfig, PlannerConfig
 from shared.messages import ModelSnapshot, Observation, Policy
 from shared.service import ServiceRuntime, fetch_description
 from shared.validation import observation_check
+
+COVER_WAIT_S = 1.0
 
 
 class PlannerService:
@@ -39,6 +48,14 @@ class PlannerService:
         self._taken = TakenPairs()
         self._pairs: list[tuple[np.ndarray, int]] = []  # taken since the loop last looked
         self._root_seen = -1
+        # Budgeted: what the next plan waits for, and what the last plan was made on.
+        self._learned_obs_seq = -1  # newest observation whose step the model has learned
+        self._transition_seq = -1  # newest observation reached by a step (not a reset)
+        self._root_transition = -1  # that, as of the current root
+        self._root_since = 0.0  # when the current root arrived
+        self._planned_root = -1
+        self._planned_covered = False
+        self._changed_since_step = False  # a model or progress since the last step
         self.version = 0
         self.latest: Policy | None = None
         self.latest_rows: Policy | None = None
@@ -48,7 +65,7 @@ class PlannerService:
         if spec is None:
             return False
         self.spec = spec
-        self.core = make_core(spec, self.cfg, self.budget_rollouts)
+        self.core = make_planner(spec, self.cfg, self.budget_rollouts)
         self._history = ActionHistory(int(getattr(self.core, "history", 0)))
         keys = self.rt.bus.keys
         self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
@@ -77,6 +94,7 @@ class PlannerService:
             if snap.experience_seq > self.experience_seq:
                 self.experience_seq = snap.experience_seq
                 self._progress = True
+            self._learned_obs_seq = max(self._learned_obs_seq, snap.obs_seq)
         self._wake.set()
 
     def _on_obs(self, obs: Observation) -> None:
@@ -84,10 +102,34 @@ class PlannerService:
             pair = self._taken.observe(obs)
             if pair is not None:
                 self._pairs.append(pair)
+            if obs.last_action is not None:
+                self._transition_seq = max(self._transition_seq, obs.seq)
             if self._root is None or obs.seq >= self._root.seq:
                 self._root_history = self._history.observe(obs)
+                if self._root is None or obs.seq != self._root.seq:
+                    self._root_since = time.monotonic()
                 self._root = obs
+                self._root_transition = self._transition_seq
         self._wake.set()
+
+    def _budgeted_due(self, root_obs: Observation | None) -> bool:
+        """Budgeted: whether to plan now. Once per root, on a model that has learned the
+        step into it; again if the first plan had to go ahead without one and it came."""
+        if root_obs is None or root_obs.terminated or root_obs.truncated \
+                or not self.core.has_model:
+            return False
+        with self._lock:
+            covered = self._learned_obs_seq >= self._root_transition
+            waited = time.monotonic() - self._root_since
+        if root_obs.seq == self._planned_root:
+            due = covered and not self._planned_covered
+        else:
+            due = covered or waited >= COVER_WAIT_S
+        if due:
+            self._planned_root, self._planned_covered = root_obs.seq, covered
+            if not covered:
+                self.rt.metrics.inc("plans_without_newest_model")
+        return due
 
     def run(self) -> None:
         first_policy_logged = False
@@ -109,6 +151,16 @@ class PlannerService:
                     self.rt.metrics.inc("models_loaded")
                 except ValueError as exc:
                     self.rt.bus.reject("invalid_model", str(exc), f"model v{snap.version}")
+            changed = model_changed or progress
+            if self.budget_rollouts is not None:
+                self._changed_since_step |= changed
+                with self._lock:
+                    self._pairs[:0] = pairs  # kept for the step that plans on them
+                if not self._budgeted_due(root_obs):
+                    continue
+                with self._lock:
+                    pairs, self._pairs = self._pairs, []
+                changed, self._changed_since_step = self._changed_since_step, False
             observe_pair = getattr(self.core, "observe_pair", None)
             if observe_pair is not None:
                 for state, action in pairs:
@@ -120,7 +172,7 @@ class PlannerService:
                 root_changed = root_seq != self._root_seen
                 self._root_seen = root_seq
             started = time.perf_counter()
-            rows = self.core.step(root, root_changed, model_changed or progress, self.period_s,
+            rows = self.core.step(root, root_changed, changed, self.period_s,
                                   history=root_history)
             self.rt.metrics.observe("step_ms", (time.perf_counter() - started) * 1e3)
             self.rt.metrics.set("updates", self.core.updates)

@@ -8,115 +8,132 @@ Budgeted: plans exactly K rollouts from each new (root, model) pair, publishes, 
 from __future__ import annotations
 
 import time
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from services.planner.cores import PolicyRows
-from shared.config import PlannerConfig, typed_options
+from services.planner.interface import PolicyRows
+from services.planner.uct import VANIR_SCALES, Exploration, UCTPlanner, resolve_nstates
+from shared.config import PlannerConfig
 from shared.description import EnvSpec
+from shared.options import option, resolved
+from shared.snapshots.forest import ForestSnapshot
 
-OPTIONS: dict[str, type] = {"exploration": str, "epsilon": float, "variance": float,
-                            "novelty": float, "lam": float, "max_depth": int,
-                            "slice_s": float, "history": int, "neighbours": int,
-                            "ee_visits": int, "ee_reward": float, "ee_uncertain": float,
-                            "ee_terminal": bool, "ee_noop": float, "ee_known": bool,
-                            "vanir_known": bool, "publish_s": float, "max_states": int,
-                            "exact_k": float, "vanir_scale": str, "exact_stays": bool,
-                            "coupled": bool}
-# "ee": explicit exploration (TEXPLORE-EE), see services/planner/uct.py's Exploration.
-EXPLORATIONS = ("greedy", "epsilon", "vanir", "ee")
-# nstates: bins per continuous feature for the value table, a number or one per feature
-# (a list, or a comma-separated string); discrete features always round. Default 10, and
-# the thesis's car bins on the car velocity task.
+# nstates' default on the car velocity task: the thesis's car bins.
 DEFAULT_NSTATES: dict[str, list[int]] = {"carvel": [12, 48, 4, 10]}
 
 
-def _nstates(value: Any) -> int | list[int]:
-    if isinstance(value, str):
-        parts = [p for p in value.replace("[", "").replace("]", "").split(",") if p.strip()]
-        value = [int(p) for p in parts] if len(parts) > 1 else int(parts[0])
-    if isinstance(value, list | tuple):
-        return [int(v) for v in value]
-    if isinstance(value, bool) or not float(value).is_integer():
-        raise ValueError(value)
-    return int(value)
+@dataclass(frozen=True)
+class UCTOptions:
+    """UCT on TEXPLORE's forest (planner.options). Where a default says "auto" it follows
+    ``exploration``."""
 
+    exploration: Literal["greedy", "epsilon", "vanir", "ee"] = option(
+        "greedy", "greedy on the averaged model, epsilon-greedy real actions, VANIR's "
+                  "variance and novelty bonuses, or explicit exploration (EE)")
+    epsilon: float | None = option(None, "epsilon-greedy's chance of a uniform action (auto: "
+                                         "0.1 with exploration epsilon, else 0)", ge=0, le=1)
+    variance: float | None = option(None, "VANIR's weight v of the trees' disagreement (auto: "
+                                          "1 with exploration vanir, else 0)", ge=0)
+    novelty: float | None = option(None, "VANIR's weight n of the distance to seen inputs "
+                                         "(auto: 3 with exploration vanir, else 0)", ge=0)
+    vanir_scale: Literal["mean", "sum"] = option(
+        "mean", "VANIR's measures averaged over the outputs (the reference's scale) or summed")
+    vanir_known: bool = option(False, "VANIR's bonuses only in states visited for real")
+    ee_visits: int | None = option(None, "EE: a pair tried fewer times is optimistic (auto: 1 "
+                                         "with exploration ee, else 0: off)", ge=0)
+    ee_reward: float | None = option(None, "EE: such a pair's planning reward floor (none: the "
+                                           "env's reward max)")
+    ee_uncertain: float = option(0.0, "EE: only where the trees disagree at least this much",
+                                 ge=0)
+    ee_terminal: bool = option(False, "EE: such a pair ends the rollout, as R-Max's unknowns")
+    ee_noop: float | None = option(None, "EE: only pairs predicted to leave the state unchanged "
+                                         "this likely (auto: 0.5 with ee, else 0)", ge=0, le=1)
+    ee_known: bool = option(False, "EE: only in states visited for real")
+    lam: float = option(0.1, "lambda of UCT(lambda)'s backups", ge=0, le=1)
+    max_depth: int = option(200, "rollout depth", ge=1)
+    history: int = option(0, "last k actions in the planner's state (learner.history the same)",
+                          ge=0, le=16)
+    nstates: int | tuple[int, ...] | None = option(
+        None, "bins per continuous feature of the search table, one number or one per feature "
+              "(none: 10)", ge=1)
+    max_states: int | None = option(None, "the search table's bound; least recently reached "
+                                          "states are dropped (none: a memory budget)", ge=1)
+    exact_k: float | None = option(None, "plan with experienced rewards and terminations, "
+                                         "weight n / (n + k) (none: the forest's alone)", ge=0)
+    exact_stays: bool = option(False, "the root's certain no-ops valued as r + gamma V(s), "
+                                      "not by rollouts")
+    coupled: bool = option(False, "a rollout step's features sampled with one shared draw, "
+                                  "likeliest outcomes together")
+    slice_s: float = option(0.02, "real time: planning slice between policy messages",
+                            gt=0, le=10)
+    publish_s: float | None = option(None, "real time: least seconds between policy messages "
+                                           "(none: 0 at 20 Hz or slower, else 0.03)", ge=0)
+    neighbours: int = option(32, "real time: the search tree's most visited states sent with "
+                                 "the root (discrete envs without history)", ge=0)
 
-_nstates.__name__ = "number or list of numbers"
-OPTIONS["nstates"] = _nstates
+    def __post_init__(self) -> None:
+        kind = self.exploration
+        resolved(
+            self,
+            epsilon=(self.epsilon if self.epsilon is not None else 0.1)
+            if kind == "epsilon" else 0.0,
+            variance=self.variance if self.variance is not None else
+            (1.0 if kind == "vanir" else 0.0),
+            novelty=self.novelty if self.novelty is not None else
+            (3.0 if kind == "vanir" else 0.0),
+            ee_visits=self.ee_visits if self.ee_visits is not None else
+            (1 if kind == "ee" else 0),
+            ee_noop=self.ee_noop if self.ee_noop is not None else
+            (0.5 if kind == "ee" else 0.0),
+        )
+        if self.vanir_scale not in VANIR_SCALES:
+            raise ValueError(f"vanir_scale must be one of {', '.join(VANIR_SCALES)}")
 
-
-def check_history(learner_options: dict[str, Any], planner_options: dict[str, Any]) -> None:
-    """ValueError unless ``learner.options.history`` and ``planner.options.history`` agree
-    (both default to 0): the model's inputs and the planner's states must carry the same
-    last k actions."""
-    lh = int(learner_options.get("history", 0))
-    ph = int(planner_options.get("history", 0))
-    if lh != ph:
-        raise ValueError(f"learner.options.history ({lh}) and planner.options.history ({ph}) "
-                         "must be equal: the model's input and the planner's state both hold "
-                         "the last k actions")
-
-
-def parse_options(raw: dict[str, Any]) -> dict[str, Any]:
-    out = typed_options(raw, OPTIONS, "planner.options", "uct")
-    from services.planner.uct import VANIR_SCALES
-
-    if out.get("vanir_scale", "mean") not in VANIR_SCALES:
-        raise ValueError(f"planner.options.vanir_scale: {out['vanir_scale']!r} is not one of "
-                         f"{', '.join(VANIR_SCALES)}")
-    if out.get("exploration", "greedy") not in EXPLORATIONS:
-        raise ValueError(f"planner.options.exploration: {out['exploration']!r} is not one of "
-                         f"{', '.join(EXPLORATIONS)}")
-    return out
+    def exploration_rule(self) -> Exploration:
+        return Exploration(
+            epsilon=self.epsilon, variance=self.variance, novelty=self.novelty,
+            ee_visits=self.ee_visits, ee_reward=self.ee_reward,
+            ee_uncertain=self.ee_uncertain, ee_terminal=self.ee_terminal,
+            ee_noop=self.ee_noop, ee_known=self.ee_known, vanir_known=self.vanir_known,
+            vanir_scale=self.vanir_scale)
 
 
 class UCTCore:
-    def __init__(self, spec: EnvSpec, cfg: PlannerConfig, budget_rollouts: int | None = None
-                 ) -> None:
-        from services.planner.uct import Exploration, UCTPlanner
+    name = "uct"
+    accepts: ClassVar[tuple[str, ...]] = ("forest",)
+    Options: ClassVar[type] = UCTOptions
 
-        opts = parse_options(cfg.options)
-        kind = opts.get("exploration", "greedy")
-        exploration = Exploration(
-            epsilon=opts.get("epsilon", 0.1) if kind == "epsilon" else 0.0,
-            variance=opts.get("variance", 1.0 if kind == "vanir" else 0.0),
-            novelty=opts.get("novelty", 3.0 if kind == "vanir" else 0.0),
-            ee_visits=opts.get("ee_visits", 1 if kind == "ee" else 0),
-            ee_reward=opts.get("ee_reward"),
-            ee_uncertain=opts.get("ee_uncertain", 0.0),
-            ee_terminal=opts.get("ee_terminal", False),
-            ee_noop=opts.get("ee_noop", 0.5 if kind == "ee" else 0.0),
-            ee_known=opts.get("ee_known", False),
-            vanir_known=opts.get("vanir_known", False),
-            vanir_scale=opts.get("vanir_scale", "mean"),
-        )
-        from services.planner.uct import resolve_nstates
-
+    def __init__(self, spec: EnvSpec, cfg: PlannerConfig, options: UCTOptions,
+                 budget_rollouts: int | None = None) -> None:
+        opts = options
         self.spec = spec
         self.budget = budget_rollouts
-        self.history = opts.get("history", 0)
-        nstates = opts.get("nstates", DEFAULT_NSTATES.get(spec.name, 10))
+        self.history = opts.history
+        nstates = opts.nstates if opts.nstates is not None else DEFAULT_NSTATES.get(spec.name, 10)
         try:
-            self.nstates = resolve_nstates(nstates, spec.dim)
+            self.nstates = resolve_nstates(list(nstates) if isinstance(nstates, tuple)
+                                           else nstates, spec.dim)
         except ValueError as exc:
             raise ValueError(f"planner.options.nstates: {exc}") from None
-        self.slice_s = opts.get("slice_s", 0.02)
+        self.slice_s = opts.slice_s
         # Real time: least seconds between policy messages (None: 0 when the control
         # period is 50 ms or more, else 30 ms). Each message costs the actor ~0.1 ms of
         # CPU; above 20 Hz the actor acts on rows planned before its state arrived (the
         # root's likely successors), so slices' rows can go out together, every 30 ms.
-        self.publish_s: float | None = opts.get("publish_s")
+        self.publish_s: float | None = opts.publish_s
         self._held: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self._last_publish = -float("inf")
-        self.planner = UCTPlanner(spec, gamma=cfg.gamma, lam=opts.get("lam", 0.1),
-                                  max_depth=opts.get("max_depth", 200), seed=cfg.seed,
-                                  exploration=exploration, history=self.history,
-                                  nstates=self.nstates, max_states=opts.get("max_states"),
-                                  exact_k=opts.get("exact_k"),
-                                  exact_stays=opts.get("exact_stays", False),
-                                  coupled=opts.get("coupled", False))
+        try:
+            self.planner = UCTPlanner(spec, gamma=cfg.gamma, lam=opts.lam,
+                                      max_depth=opts.max_depth, seed=cfg.seed,
+                                      exploration=opts.exploration_rule(),
+                                      history=self.history, nstates=self.nstates,
+                                      max_states=opts.max_states, exact_k=opts.exact_k,
+                                      exact_stays=opts.exact_stays, coupled=opts.coupled)
+        except ValueError as exc:
+            raise ValueError(f"planner.options: {exc}") from None
         self._model_version = 0
         self._has_model = False
         self._done_here = 0
@@ -124,9 +141,12 @@ class UCTCore:
         self._has_root = False
         # Successor rows are exact only when every feature is discrete (continuous
         # features are binned in the search tree, the actor looks up exact states).
-        history = opts.get("history", 0)
-        self.neighbours = (opts.get("neighbours", 32)
-                           if all(f.discrete for f in spec.features) and not history else 0)
+        self.neighbours = (opts.neighbours
+                           if all(f.discrete for f in spec.features) and not self.history else 0)
+
+    @property
+    def has_model(self) -> bool:
+        return self._has_model
 
     @property
     def updates(self) -> int:
@@ -145,8 +165,6 @@ class UCTCore:
         return self.budget is None or self._done_here < self.budget
 
     def load_model(self, model: dict[str, Any]) -> None:
-        from shared.snapshots.forest import ForestSnapshot
-
         snap = ForestSnapshot.from_dict(model)
         if snap.history != self.history:
             raise ValueError(f"the model has history {snap.history} (learner.options.history) "

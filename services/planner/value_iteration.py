@@ -61,10 +61,3 @@ def solve(
             break
     return q, sweeps
 
-
-def greedy(q_row: np.ndarray, rng: np.random.Generator) -> int:
-    """Index of a largest entry of ``q_row``; exact ties broken uniformly at random."""
-    best = np.flatnonzero(q_row == q_row.max())
-    if best.size == 1:
-        return int(best[0])
-    return int(best[rng.integers(best.size)])

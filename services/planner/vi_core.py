@@ -1,87 +1,59 @@
-"""The planners a planner service can run, behind one small interface.
-
-A core is handed models and the actor's current state and decides what to publish; the
-service only moves messages. ``step`` is called in a loop and must return within about
-``budget_s`` so the service stays responsive to new models and states.
-"""
+"""Value iteration as a planner core: R-Max's tabular model, or TEXPLORE's forest written
+out as a table over the discrete states it reaches."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from shared.config import PlannerConfig, typed_options
+from services.planner.forest_table import check_tabulable, explore, tabulate
+from services.planner.interface import PolicyRows
+from services.planner.value_iteration import solve
+from shared.config import PlannerConfig
 from shared.description import EnvSpec
+from shared.options import option, resolved
+from shared.snapshots.forest import ForestSnapshot
+from shared.snapshots.tabular import TabularModel
 
 
-@dataclass
-class PolicyRows:
-    states: np.ndarray
-    q: np.ndarray
-    full: bool
-    complete: bool
-    rollouts: int
+@dataclass(frozen=True)
+class ValueIterationOptions:
+    """Value iteration (planner.options). All but max_states apply to a TEXPLORE forest
+    only: an R-Max model explores through its own unknown pairs."""
 
+    max_states: int = option(20_000, "the table's bound (states listed from the visited ones)",
+                             ge=1)
+    exploration: Literal["greedy", "ee"] = option(
+        "greedy", "forest: greedy on the expected model, or explicit exploration (EE)")
+    ee_visits: int | None = option(None, "EE: a pair tried fewer times is optimistic (auto: 1 "
+                                         "with exploration ee, else 0: off)", ge=0)
+    ee_reward: float | None = option(None, "EE: such a pair's reward floor (none: the env's "
+                                           "reward max)")
+    ee_noop: float | None = option(None, "EE: only pairs predicted to leave the state unchanged "
+                                         "this likely (auto: 0.5 with ee, else 0)", ge=0, le=1)
+    exact_k: float | None = option(None, "experienced rewards and terminations over the "
+                                         "forest's, weight n / (n + k) (none: off)", ge=0)
+    ee_unsure: bool = option(False, "EE also for untried pairs whose expected reward the "
+                                    "trees split on")
 
-class PlannerCore(Protocol):
-    def load_model(self, model: dict[str, Any]) -> None:
-        """A new model snapshot (raises ValueError if it is malformed)."""
-
-    def step(self, root: np.ndarray | None, root_changed: bool, model_changed: bool,
-             budget_s: float, history: tuple[int, ...] = ()) -> PolicyRows | None:
-        """Plan for up to ``budget_s``; return rows to publish, or None. ``history``: the
-        last actions before the root, most recent first (for a model with a history)."""
+    def __post_init__(self) -> None:
+        kind = self.exploration
+        resolved(self,
+                 ee_visits=self.ee_visits if self.ee_visits is not None else
+                 (1 if kind == "ee" else 0),
+                 ee_noop=self.ee_noop if self.ee_noop is not None else
+                 (0.5 if kind == "ee" else 0.0))
+        if self.ee_unsure and not self.ee_visits:
+            raise ValueError('ee_unsure raises untried pairs, so it needs exploration = "ee" '
+                             "(or ee_visits >= 1)")
 
     @property
-    def updates(self) -> int:
-        """Planning updates done so far (solves, or rollouts)."""
-
-    def table_stats(self) -> dict[str, int]:
-        """Figures about the core's value table, for the service's metrics."""
-
-
-# Value iteration's options (planner.options) and their types; all but max_states apply
-# to a TEXPLORE forest only (R-Max explores through its own unknown pairs).
-VI_OPTIONS: dict[str, type] = {"max_states": int, "exploration": str, "ee_visits": int,
-                               "ee_reward": float, "ee_noop": float, "exact_k": float,
-                               "ee_unsure": bool}
-VI_EXPLORATION = ("greedy", "ee")
-
-
-def parse_vi_options(raw: dict[str, Any]) -> dict[str, Any]:
-    """planner.options for value iteration, checked, with the defaults filled in (those of
-    UCT's options of the same names)."""
-    out = typed_options(raw, VI_OPTIONS, "planner.options", "value_iteration")
-    for key, ok, what in (("max_states", lambda v: v >= 1, "must be positive"),
-                          ("ee_visits", lambda v: v >= 0, "must not be negative"),
-                          ("exact_k", lambda v: v >= 0.0, "must not be negative"),
-                          ("ee_noop", lambda v: 0.0 <= v <= 1.0, "must lie in [0, 1]")):
-        if key in out and not ok(out[key]):
-            raise ValueError(f"planner.options.{key}: {out[key]!r} {what}")
-    kind = out.setdefault("exploration", "greedy")
-    if kind not in VI_EXPLORATION:
-        raise ValueError(f"planner.options.exploration: {kind!r} is not one of "
-                         f"{', '.join(VI_EXPLORATION)} for value_iteration")
-    out.setdefault("max_states", 20_000)
-    out.setdefault("ee_visits", 1 if kind == "ee" else 0)
-    out.setdefault("ee_noop", 0.5 if kind == "ee" else 0.0)
-    out.setdefault("ee_reward", None)
-    out.setdefault("exact_k", None)
-    out.setdefault("ee_unsure", False)
-    if out["ee_unsure"] and not out["ee_visits"]:
-        raise ValueError('planner.options.ee_unsure: raises untried pairs, so it needs '
-                         'exploration = "ee" (or ee_visits >= 1)')
-    return out
-
-
-def check_tabular_options(options: dict[str, Any]) -> None:
-    """ValueError if parsed value-iteration ``options`` ask for a forest's exploration."""
-    if options["exploration"] != "greedy" or options["ee_visits"] or (
-            options["exact_k"] is not None):
-        raise ValueError("planner.options exploration, ee_* and exact_k are for a TEXPLORE "
-                         "forest; an R-Max model explores through its unknown pairs")
+    def explores(self) -> bool:
+        """True when any option is one a forest's exploration needs."""
+        return bool(self.exploration != "greedy" or self.ee_visits or self.exact_k is not None
+                    or self.ee_unsure)
 
 
 class ValueIterationCore:
@@ -89,12 +61,17 @@ class ValueIterationCore:
     pairs are worth qmax), or a TEXPLORE forest written out as a table over the discrete
     states it reaches (:mod:`services.planner.forest_table`)."""
 
-    def __init__(self, spec: EnvSpec, cfg: PlannerConfig, budgeted: bool = False) -> None:
-        from shared.snapshots.tabular import TabularModel
+    name = "value_iteration"
+    accepts: ClassVar[tuple[str, ...]] = ("tabular", "forest")
+    Options: ClassVar[type] = ValueIterationOptions
 
+    def __init__(self, spec: EnvSpec, cfg: PlannerConfig, options: ValueIterationOptions,
+                 budget_rollouts: int | None = None) -> None:
         self.spec = spec
-        self.options = parse_vi_options(cfg.options)
-        self.max_states = self.options["max_states"]
+        self.options = options
+        self.max_states = options.max_states
+        budgeted = budget_rollouts is not None
+        self._has_model = False
         self._forest = None  # the newest forest snapshot, when the learner is texplore
         self.clipped = 0  # forest successors beyond max_states at the last tabulation
         # A budgeted actor acts on a row only once it is planned on the newest experience.
@@ -131,13 +108,12 @@ class ValueIterationCore:
             stats["reexplored"] = self.reexplored
         return stats
 
+    @property
+    def has_model(self) -> bool:
+        return self._has_model
+
     def load_model(self, model: dict[str, Any]) -> None:
-        from shared.snapshots.tabular import TabularModel
-
         if isinstance(model, dict) and "tree_root" in model:
-            from services.planner.forest_table import check_tabulable
-            from shared.snapshots.forest import ForestSnapshot
-
             snap = ForestSnapshot.from_dict(model)
             if snap.dim != self.spec.dim or snap.num_actions != self.spec.num_actions:
                 raise ValueError(f"model is {snap.dim}-D with {snap.num_actions} actions; env "
@@ -145,14 +121,18 @@ class ValueIterationCore:
             check_tabulable(self.spec, snap.history)
             self._forest = snap
             self._dirty = True
+            self._has_model = True
             return
-        check_tabular_options(self.options)
+        if self.options.explores:
+            raise ValueError("planner.options exploration, ee_* and exact_k are for a TEXPLORE "
+                             "forest; an R-Max model explores through its unknown pairs")
         new = TabularModel.from_dict(model)
         if new.dim != self.spec.dim or new.num_actions != self.spec.num_actions:
             raise ValueError(f"model is {new.dim}-D with {new.num_actions} actions; "
                              f"env is {self.spec.dim}-D with {self.spec.num_actions}")
         self.model = new
         self._dirty = True
+        self._has_model = True
 
     def q_values(self, state: np.ndarray) -> np.ndarray:
         """The last solve's action values of ``state`` (qmax for a state it did not list)."""
@@ -166,20 +146,18 @@ class ValueIterationCore:
 
     def observe_pair(self, state: np.ndarray, action: int) -> None:
         """The agent took ``action`` in ``state`` (seen in the observations)."""
-        if self._forest is None or self.options["ee_visits"] <= 0:
+        if self._forest is None or self.options.ee_visits <= 0:
             return
         s = np.asarray(state, dtype=np.float64)
         counts = self._taken.setdefault((s + 0.0).tobytes(), np.zeros(self.spec.num_actions))
         counts[action] += 1
         row = self.model.index_of(s)
         if row is not None and row < len(self._seen) and \
-                self._seen[row, action] < self.options["ee_visits"] <= counts[action]:
+                self._seen[row, action] < self.options.ee_visits <= counts[action]:
             self._explore_dirty = True
 
     def step(self, root: np.ndarray | None, root_changed: bool, model_changed: bool,
              budget_s: float, history: tuple[int, ...] = ()) -> PolicyRows | None:
-        from services.planner.value_iteration import solve
-
         if (self._forest is not None and root is not None
                 and self.model.index_of(root) is None
                 and self.model.num_states < self.max_states):
@@ -223,8 +201,6 @@ class ValueIterationCore:
 
 
     def _tabulate(self, root: np.ndarray | None) -> None:
-        from services.planner.forest_table import tabulate
-
         snap = self._forest
         # The last table's states come first, in their order, so its values warm-start.
         parts = [self.model.states, snap.visit_states]
@@ -236,26 +212,13 @@ class ValueIterationCore:
         self.clipped = table.clipped
 
     def _explore(self) -> None:
-        from services.planner.forest_table import explore
-
         raw, o = self._raw_table, self.options
         taken = np.zeros((raw.num_states, self.spec.num_actions))
         for key, counts in self._taken.items():
             row = raw.index_of(np.frombuffer(key))
             if row is not None:
                 taken[row] = counts
-        ee_reward = self.spec.reward_max if o["ee_reward"] is None else o["ee_reward"]
-        self.model, self._seen = explore(raw, self._forest, o["ee_visits"], ee_reward,
-                                         o["ee_noop"], o["exact_k"], taken=taken,
-                                         ee_unsure=o["ee_unsure"])
-
-
-def make_core(spec: EnvSpec, cfg: PlannerConfig,
-              budget_rollouts: int | None = None) -> PlannerCore:
-    if cfg.algorithm == "value_iteration":
-        return ValueIterationCore(spec, cfg, budgeted=budget_rollouts is not None)
-    if cfg.algorithm == "uct":
-        from services.planner.uct_core import UCTCore
-
-        return UCTCore(spec, cfg, budget_rollouts)
-    raise ValueError(f"planner.algorithm: unknown planner {cfg.algorithm!r}")
+        ee_reward = self.spec.reward_max if o.ee_reward is None else o.ee_reward
+        self.model, self._seen = explore(raw, self._forest, o.ee_visits, ee_reward,
+                                         o.ee_noop, o.exact_k, taken=taken,
+                                         ee_unsure=o.ee_unsure)

@@ -42,10 +42,10 @@ def test_missing_file_and_bad_toml(tmp_path: Path) -> None:
 
 
 def test_configuration_reference_is_current() -> None:
-    from shared.config_doc import render
+    from rtmba.config_doc import render
 
     doc = Path(__file__).resolve().parents[2] / "docs" / "configuration.md"
-    assert doc.read_text() == render(), "run: python -m shared.config_doc > docs/configuration.md"
+    assert doc.read_text() == render(), "run: python -m rtmba.config_doc > docs/configuration.md"
 
 
 def test_deploy_configs_load() -> None:

@@ -1,6 +1,6 @@
 """Renders docs/configuration.md from the configuration models, so the doc cannot drift.
 
-    python -m shared.config_doc > docs/configuration.md
+    python -m rtmba.config_doc > docs/configuration.md
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from typing import Any
 from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
+from rtmba.agents_cli import agents_markdown
 from shared.config import Config
 
 INTRO = """# Configuration
@@ -21,7 +22,8 @@ Unknown keys, wrong types and out-of-range values stop the program at start with
 message naming the key (for example `actor.rate_hz: Input should be greater than 0`).
 `deploy/single-host.toml` and `deploy/two-host/` are complete examples.
 
-This page is generated from `shared/config.py` (`python -m shared.config_doc`).
+This page is generated from `shared/config.py` and the agents' option classes
+(`python -m rtmba.config_doc`); `rtmba agents` prints the same options in a terminal.
 """
 
 
@@ -66,6 +68,7 @@ def render() -> str:
         for key, sub in model.model_fields.items():
             lines.append(f"| `{section}.{key}` | {_type(sub)} | {_default(sub)} | "
                          f"{_limits(sub)} | {sub.description or ''} |")
+    lines.append("\n" + agents_markdown())
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,197 @@
+"""The agents: each a named composition of a model learner, a planner and an exploration rule.
+
+This table is the one place an agent is declared. The learner and planner services build
+their parts from it, ``rtmba run`` (on the bus or ``--local``), ``rtmba experiment`` and
+``rtmba agents`` read it, and every part's options are checked against its options class
+here, before any process starts. Adding an agent is its module (a learner or planner class
+with ``name``, ``Options`` and the interface of :mod:`services.learner.agents` or
+:mod:`services.planner.interface`) and one line in :data:`AGENTS`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from services.learner.dyna import DynaAgent
+from services.learner.qlearning import QLearningAgent
+from services.learner.rmax import RMaxAgent
+from services.learner.sarsa import SarsaLambdaAgent
+from services.learner.texplore_agent import TexploreAgent
+from services.planner.forest_table import check_tabulable
+from services.planner.uct_core import UCTCore
+from services.planner.vi_core import ValueIterationCore
+from shared.config import Config, LearnerConfig, PlannerConfig
+from shared.description import EnvSpec
+from shared.options import OptionError, as_table, close_match, parse
+
+
+@dataclass(frozen=True)
+class Agent:
+    """``learner`` and ``planner`` are part classes (``planner`` None: the learner publishes
+    the policy itself); ``exploration`` is how the actor picks from the action values it
+    holds; ``learner_options`` / ``planner_options`` are this agent's presets, which a
+    config may override."""
+
+    name: str
+    summary: str
+    learner: type
+    planner: type | None
+    exploration: str = "greedy"
+    learner_options: Mapping[str, Any] = field(default_factory=dict)
+    planner_options: Mapping[str, Any] = field(default_factory=dict)
+
+
+AGENTS: dict[str, Agent] = {a.name: a for a in (
+    Agent("rmax", "R-Max: counts per state-action, unknown pairs worth Vmax; value iteration",
+          RMaxAgent, ValueIterationCore),
+    Agent("texplore", "TEXPLORE: random forests of C4.5/M5 trees predicting relative effects; "
+          "UCT(lambda) on the forest", TexploreAgent, UCTCore),
+    Agent("qlearning", "Q-learning, tabular or tile-coded; epsilon-greedy 0.1; no planner",
+          QLearningAgent, None, "epsilon"),
+    Agent("sarsa", "SARSA(lambda) with tile coding and replacing traces; epsilon-greedy 0.1",
+          SarsaLambdaAgent, None, "epsilon"),
+    Agent("dyna", "Dyna-Q: tabular Q plus simulated updates from a learned model",
+          DynaAgent, None, "epsilon"),
+)}
+
+# Every planner any agent uses, by name.
+PLANNERS: dict[str, type] = {a.planner.name: a.planner for a in AGENTS.values()
+                             if a.planner is not None}
+LEARNERS: dict[str, type] = {a.learner.name: a.learner for a in AGENTS.values()}
+
+
+def agent(name: str) -> Agent:
+    """The agent called ``name``; OptionError naming the closest one otherwise."""
+    if name in AGENTS:
+        return AGENTS[name]
+    near = close_match(name, AGENTS)
+    said = f"; did you mean {near!r}?" if near else ""
+    raise OptionError(f"unknown agent {name!r}{said} (agents: {', '.join(AGENTS)}; "
+                      "see rtmba agents)")
+
+
+def planner_class(name: str) -> type:
+    if name in PLANNERS:
+        return PLANNERS[name]
+    near = close_match(name, PLANNERS)
+    said = f"; did you mean {near!r}?" if near else ""
+    raise OptionError(f"planner.algorithm: unknown planner {name!r}{said} "
+                      f"(planners: {', '.join(PLANNERS)})")
+
+
+def _belongs_elsewhere(part: type, section: str) -> dict[str, str]:
+    """Hints for keys that are options of another part: where they go instead."""
+    hints: dict[str, str] = {}
+    others = [(c, "learner", "learner.options", "--learner-opt") for c in LEARNERS.values()]
+    others += [(c, "planner", "planner.options", "--planner-opt") for c in PLANNERS.values()]
+    for other, role, other_section, flag in others:
+        if other is part:
+            continue
+        where = (f"--{role} {other.name}" if other_section == section
+                 else f"{other_section}, {flag}")
+        for key in other.Options.__dataclass_fields__:
+            if key not in part.Options.__dataclass_fields__:
+                hints.setdefault(key, f"it is an option of the {other.name} {role} ({where})")
+    return hints
+
+
+def learner_options(spec_agent: Agent, raw: Mapping[str, Any]) -> Any:
+    """The learner's options: the agent's presets, then ``raw`` (learner.options)."""
+    part = spec_agent.learner
+    return parse(part.Options, {**spec_agent.learner_options, **raw}, "learner.options",
+                 part.name, _belongs_elsewhere(part, "learner.options"))
+
+
+def planner_options(planner: type, spec_agent: Agent | None, raw: Mapping[str, Any]) -> Any:
+    presets = dict(spec_agent.planner_options) if spec_agent and \
+        spec_agent.planner is planner else {}
+    return parse(planner.Options, {**presets, **raw}, "planner.options", planner.name,
+                 _belongs_elsewhere(planner, "planner.options"))
+
+
+def make_learner(spec: EnvSpec, cfg: LearnerConfig) -> Any:
+    """The learner ``cfg.agent`` names, built with its checked options."""
+    entry = agent(cfg.agent)
+    options = learner_options(entry, cfg.options)
+    build = getattr(entry.learner, "from_options", entry.learner)
+    try:
+        return build(spec, options, seed=cfg.seed)
+    except ValueError as exc:
+        if str(exc).startswith("learner.options"):
+            raise
+        raise ValueError(f"learner.options for {cfg.agent}: {exc}") from None
+
+
+def make_planner(spec: EnvSpec, cfg: PlannerConfig, budget_rollouts: int | None = None,
+                 agent_name: str | None = None) -> Any:
+    """The planner ``cfg.algorithm`` names, built with its checked options."""
+    part = planner_class(cfg.algorithm)
+    entry = AGENTS.get(agent_name) if agent_name else None
+    options = planner_options(part, entry, cfg.options)
+    return part(spec, cfg, options, budget_rollouts)
+
+
+def planner_for(entry: Agent, chosen: str | None) -> str | None:
+    """The planner an agent runs: its own, or ``chosen`` where its learner's model suits
+    that planner; None for an agent without one."""
+    if entry.planner is None:
+        if chosen is not None and chosen != entry.planner:
+            raise OptionError(f"--planner {chosen}: {entry.name} runs no planner (its learner "
+                              "publishes the policy)")
+        return None
+    if chosen is None:
+        return entry.planner.name
+    part = planner_class(chosen)
+    kind = getattr(entry.learner, "model_kind", None)
+    if kind not in part.accepts:
+        raise OptionError(f"planner {chosen} cannot plan on {entry.name}'s {kind} model "
+                          f"(it plans on: {', '.join(part.accepts)})")
+    return chosen
+
+
+@dataclass(frozen=True)
+class ResolvedAgent:
+    """An agent with every option checked and its defaults filled in."""
+
+    agent: Agent
+    planner: str | None
+    learner_options: Any
+    planner_options: Any | None
+
+    def tables(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """learner.options and planner.options as written to a run's config.toml."""
+        return (as_table(self.learner_options),
+                as_table(self.planner_options) if self.planner_options is not None else {})
+
+
+def resolve(config: Config, spec: EnvSpec, planner_chosen: str | None = None) -> ResolvedAgent:
+    """``config``'s agent checked against the env ``spec`` before anything starts: its
+    options, its planner's, and what the two must agree on. OptionError (or ValueError from
+    a part that refuses the env) says what to change."""
+    entry = agent(config.learner.agent)
+    planner = planner_for(entry, planner_chosen)
+    lopts = learner_options(entry, config.learner.options)
+    popts = None
+    if planner is not None:
+        part = planner_class(planner)
+        popts = planner_options(part, entry, config.planner.options)
+        _check_pair(entry, part, lopts, popts, spec)
+    return ResolvedAgent(entry, planner, lopts, popts)
+
+
+def _check_pair(entry: Agent, planner: type, lopts: Any, popts: Any, spec: EnvSpec) -> None:
+    lh, ph = getattr(lopts, "history", 0), getattr(popts, "history", None)
+    if ph is not None and lh != ph:
+        raise OptionError(f"learner.options.history ({lh}) and planner.options.history ({ph}) "
+                          "must be equal: the model's input and the planner's state both hold "
+                          "the last k actions")
+    kind = getattr(entry.learner, "model_kind", None)
+    if planner is ValueIterationCore:
+        if kind == "forest":
+            check_tabulable(spec, lh)
+        elif popts.explores:
+            raise OptionError("planner.options exploration, ee_* and exact_k are for a "
+                              "TEXPLORE forest; an R-Max model explores through its unknown "
+                              "pairs")
