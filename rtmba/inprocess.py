@@ -9,7 +9,8 @@ import numpy as np
 
 from services.env.base import Environment
 from services.learner.rmax import RMaxModel
-from services.planner.value_iteration import greedy, solve
+from services.planner.value_iteration import solve
+from shared.choice import greedy
 from shared.transition import Transition
 
 

@@ -34,6 +34,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from shared.choice import explore
 from shared.description import EnvSpec
 from shared.snapshots.forest import (
     NO_DATA_REWARD,
@@ -112,11 +113,8 @@ def resolve_nstates(nstates: Any, dim: int) -> list[int]:
 
 
 def choose_action(q: np.ndarray, rng: np.random.Generator, epsilon: float = 0.0) -> int:
-    """Epsilon-greedy on ``q`` with ties broken at random."""
-    if epsilon > 0 and rng.random() < epsilon:
-        return int(rng.integers(q.size))
-    best = np.flatnonzero(q >= q.max() - 1e-12)
-    return int(best[rng.integers(best.size)]) if best.size > 1 else int(best[0])
+    """Epsilon-greedy on ``q`` with ties broken at random (:func:`shared.choice.explore`)."""
+    return explore(q, rng, "epsilon", epsilon)
 
 
 # -- jitted core ------------------------------------------------------------------------------

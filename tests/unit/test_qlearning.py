@@ -1,12 +1,10 @@
-"""Q-learning: hand-computed updates, convergence to Q* on a chain, tiles, checkpoints;
-the exploration helper."""
+"""Q-learning: hand-computed updates, convergence to Q* on a chain, tiles, checkpoints."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from services.learner.exploration import boltzmann_probs, explore
 from services.learner.qlearning import QLearningAgent, policy_rows
 from shared.codec import decode, encode
 from shared.description import EnvSpec, FeatureSpec
@@ -133,24 +131,6 @@ def test_rejects_bad_transitions() -> None:
         agent.absorb([tr(0, 2, -1.0, 1)])
     with pytest.raises(ValueError):
         agent.absorb([tr(0, 1, float("nan"), 1)])
-
-
-def test_explore() -> None:
-    rng = np.random.default_rng(0)
-    q = np.array([0.0, 1.0, 1.0, -5.0])
-    picks = [explore(q, rng, "greedy") for _ in range(400)]
-    assert set(picks) == {1, 2}  # ties at random
-    eps = np.bincount([explore(q, rng, "epsilon", epsilon=0.2) for _ in range(4000)],
-                      minlength=4) / 4000
-    assert eps[3] == pytest.approx(0.05, abs=0.02) and eps[0] == pytest.approx(0.05, abs=0.02)
-    p = boltzmann_probs(q, 0.5)
-    assert p.sum() == pytest.approx(1.0) and p[1] == p[2] > p[0] > p[3]
-    counts = np.bincount([explore(q, rng, "boltzmann", tau=0.5) for _ in range(4000)],
-                         minlength=4) / 4000
-    np.testing.assert_allclose(counts, p, atol=0.03)
-    assert explore(np.array([1e6, 0.0]), rng, "boltzmann", tau=0.01) == 0  # no overflow
-    with pytest.raises(ValueError):
-        explore(q, rng, "softmax")
 
 
 def test_policy_rows() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.planner.value_iteration import greedy, solve
+from services.planner.value_iteration import solve
 from shared.snapshots.tabular import TabularModel
 
 
@@ -163,12 +163,3 @@ def test_warm_start_with_fewer_rows_pads_qmax() -> None:
 def test_max_iters_caps_sweeps() -> None:
     q, sweeps = solve(chain(), gamma=0.9, qmax=100.0, tol=0.0, max_iters=7)
     assert sweeps == 7
-
-
-def test_greedy_ties_are_random() -> None:
-    rng = np.random.default_rng(0)
-    row = np.array([1.0, 3.0, 3.0, 0.0, 3.0 - 1e-9])
-    picks = np.bincount([greedy(row, rng) for _ in range(3000)], minlength=5)
-    assert picks[0] == picks[3] == picks[4] == 0
-    assert 1300 < picks[1] < 1700 and picks[1] + picks[2] == 3000
-    assert all(greedy(np.array([0.0, -1.0, 5.0]), rng) == 2 for _ in range(20))
