@@ -323,14 +323,14 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 
 def probe(config: str, run: str, out: Path) -> int:
     """Policies crossing the link (size, one-way ms); a model fetched across every 2 s."""
+    from shared.bus import open_bus
     from shared.codec import decode
     from shared.config import load
     from shared.service import StopFlag
-    from shared.session import open_session
 
     stop = StopFlag()
     stop.install()
-    session = open_session(load(config).bus)
+    bus = open_bus(load(config).bus, run, "probe")
     lock = threading.Lock()
     policy_bytes: list[int] = []
     policy_ms: list[float] = []
@@ -338,9 +338,8 @@ def probe(config: str, run: str, out: Path) -> int:
     model_ms: list[float] = []
     last_policy: dict[str, Any] = {}
 
-    def on_policy(sample: Any) -> None:
+    def on_policy(data: bytes) -> None:
         now = time.time()
-        data = sample.payload.to_bytes()
         try:
             msg = decode(data)
         except Exception:  # noqa: BLE001 - a probe never dies of a payload
@@ -351,7 +350,7 @@ def probe(config: str, run: str, out: Path) -> int:
             last_policy.update(version=msg.get("version"), model_version=msg.get("model_version"),
                                full=msg.get("full"), received=now)
 
-    sub = session.declare_subscriber(f"rtmba/{run}/policy/**", on_policy)
+    bus.subscribe_bytes(f"{bus.keys.root}/policy/**", on_policy)
 
     def write() -> None:
         with lock:
@@ -373,16 +372,13 @@ def probe(config: str, run: str, out: Path) -> int:
         if time.monotonic() >= next_model:
             next_model = time.monotonic() + 2.0
             started = time.perf_counter()
-            for reply in session.get(f"rtmba/{run}/model/*", timeout=5.0):
-                if reply.ok is not None:
-                    size = len(reply.ok.payload.to_bytes())
-                    with lock:
-                        model_bytes.append(size)
-                        model_ms.append((time.perf_counter() - started) * 1e3)
+            for payload in bus.get_bytes(f"{bus.keys.root}/model/*", timeout_s=5.0):
+                with lock:
+                    model_bytes.append(len(payload))
+                    model_ms.append((time.perf_counter() - started) * 1e3)
         write()
     write()
-    sub.undeclare()
-    session.close()
+    bus.close()
     return 0
 
 

@@ -5,6 +5,10 @@ run) -> pydantic model -> an optional context check (state length, action range)
 failure at any stage is counted as ``rejected.<reason>`` in the service's metrics,
 logged at a limited rate and dropped; a handler's own exception is counted too. No
 callback ever raises into zenoh.
+
+zenoh stays inside this module and shared/session.py: callers name what they want
+(``realtime=True``, ``drop_when_congested=False``) and get messages or bytes, never zenoh
+types.
 """
 
 from __future__ import annotations
@@ -20,10 +24,12 @@ import zenoh
 from pydantic import ValidationError
 
 from shared.codec import DecodeError, decode, encode
+from shared.config import BusConfig
 from shared.keys import Keys
 from shared.messages import SCHEMA_VERSION, Message
 from shared.metrics import Metrics
 from shared.ratelog import RateLimitedLog
+from shared.session import open_session
 
 M = TypeVar("M", bound=Message)
 ContextCheck = Callable[[Any], str | None]
@@ -75,6 +81,12 @@ def _short(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
+def open_bus(config: BusConfig, run: str, name: str, metrics: Metrics | None = None) -> Bus:
+    """A :class:`Bus` on a new session (see :func:`shared.session.open_session`), counting
+    into ``metrics`` (a fresh :class:`Metrics` when None)."""
+    return Bus(open_session(config), run, metrics if metrics is not None else Metrics(), name)
+
+
 class Bus:
     """One service's view of the bus: its run's keys, its metrics, its session."""
 
@@ -92,13 +104,17 @@ class Bus:
     # -- outgoing ---------------------------------------------------------------------
 
     def publisher(self, key: str, *, drop_when_congested: bool = True,
-                  priority: zenoh.Priority | None = None) -> Publisher:
+                  realtime: bool = False) -> Publisher:
+        """A publisher on ``key``. ``drop_when_congested``: when the link is congested a
+        message is dropped (a newer one follows) rather than blocking the caller; False for
+        messages that must all arrive. ``realtime``: sent ahead of all other traffic, for
+        what a control loop waits on (the actor's actions)."""
         congestion = (
             zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
         )
         kwargs: dict[str, Any] = {"congestion_control": congestion}
-        if priority is not None:
-            kwargs["priority"] = priority
+        if realtime:
+            kwargs["priority"] = zenoh.Priority.REAL_TIME
         pub = self.session.declare_publisher(key, **kwargs)
         self._handles.append(pub)
         return Publisher(pub, self.metrics)
@@ -142,6 +158,22 @@ class Bus:
         self._handles.append(sub)
         self._subscribers.append(sub)
 
+    def subscribe_bytes(self, key: str, handler: Callable[[bytes], None]) -> None:
+        """``handler(payload)`` with the raw bytes of every sample on ``key``, unvalidated:
+        for probes that measure what crosses the wire. Its exceptions are counted as
+        ``handler_errors``, never raised into zenoh."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                handler(sample.payload.to_bytes())
+            except Exception as exc:  # noqa: BLE001 - never raise into zenoh
+                self.metrics.inc("handler_errors")
+                self._ratelog.warning("handler error", f"{type(exc).__name__}: {exc} ({key})")
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._handles.append(sub)
+        self._subscribers.append(sub)
+
     def queryable(self, key: str, handler: Callable[[dict[str, str]], list[Message]]) -> None:
         """``handler(parameters)`` returns the messages to reply with."""
 
@@ -175,6 +207,17 @@ class Bus:
         except zenoh.ZError as exc:
             self._ratelog.warning("query failed", f"{selector}: {exc}")
         return out
+
+    def get_bytes(self, selector: str, timeout_s: float = 2.0) -> list[bytes]:
+        """The raw payloads of the replies to a query, unvalidated (see
+        :meth:`subscribe_bytes`); error replies are skipped."""
+        try:
+            return [reply.ok.payload.to_bytes()
+                    for reply in self.session.get(selector, timeout=timeout_s)
+                    if reply.ok is not None]
+        except zenoh.ZError as exc:
+            self._ratelog.warning("query failed", f"{selector}: {exc}")
+            return []
 
     def liveliness(self, service: str, service_id: str) -> None:
         token = self.session.liveliness().declare_token(self.keys.health(service, service_id))

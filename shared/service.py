@@ -11,13 +11,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shared.bus import Bus
+from shared.bus import open_bus
 from shared.config import BusConfig
 from shared.description import EnvSpec
 from shared.messages import Description
 from shared.messages import Metrics as MetricsMessage
 from shared.metrics import Metrics, write_json_atomic
-from shared.session import open_session
 
 
 def setup_logging(name: str, level: int = logging.INFO) -> logging.Logger:
@@ -62,7 +61,7 @@ class ServiceRuntime:
             self.run_dir / "metrics" / f"{service}.json" if self.run_dir else None
         )
         self._restore_metrics()
-        self.bus = Bus(open_session(bus_config), run, self.metrics, service)
+        self.bus = open_bus(bus_config, run, service, self.metrics)
         self.bus.liveliness(service, service_id)
         self._metrics_pub = self.bus.publisher(self.bus.keys.metrics(service, service_id))
         self._interval = interval_s

@@ -8,8 +8,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import zenoh
-
 from services.actor.clock import apply_priority
 from services.actor.experience_sender import ExperienceSender
 from services.actor.loop import ActorLoop
@@ -69,8 +67,7 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
         log = ExperienceLog(state_dir / "experiences.log" if state_dir else None,
                             memory=cfg.log_memory)
         keys = rt.bus.keys
-        action_pub = rt.bus.publisher(keys.env_action(cfg.env_id),
-                                      priority=zenoh.Priority.REAL_TIME)
+        action_pub = rt.bus.publisher(keys.env_action(cfg.env_id), realtime=True)
         exp_pub = rt.bus.publisher(keys.experience(cfg.id))
 
         def publish_experiences(records: list[dict[str, Any]]) -> None:
