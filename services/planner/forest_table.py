@@ -21,13 +21,8 @@ import numba as nb
 import numpy as np
 
 from shared.description import EnvSpec
-from shared.snapshots.forest import (
-    NO_DATA_REWARD,
-    ForestSnapshot,
-    encode_input,
-    output_distribution,
-    output_mean,
-)
+from shared.forest.format import ForestSnapshot
+from shared.forest.inference import NO_DATA_REWARD, encode_input, output_distribution, output_mean
 from shared.snapshots.tabular import TabularModel, state_key
 
 # Successor probabilities below this are dropped (and the rest renormalised): a product of
@@ -78,12 +73,12 @@ def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_
         k = 1
         succ[a, 0, :] = state
         prob[a, 0] = 1.0
-        joint = arrs[22][0]
+        joint = arrs.joint_output
         if joint >= 0:  # joint effects: the outcomes are the successors
             n, _ = output_distribution(arrs, joint, x, buf_v, buf_p)
             k = max(min(n, cap), 1)
             for q in range(min(n, cap)):
-                row = arrs[21][int(buf_v[q])]
+                row = arrs.joint_vectors[int(buf_v[q])]
                 inside = True
                 for f in range(dim):
                     v = np.rint(state[f] + row[f] if relative else row[f])

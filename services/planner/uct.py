@@ -36,14 +36,14 @@ import numpy as np
 
 from shared.choice import explore
 from shared.description import EnvSpec
-from shared.snapshots.forest import (
+from shared.forest.format import ForestSnapshot
+from shared.forest.inference import (
     NO_DATA_REWARD,
-    ForestSnapshot,
-    novelty_core,
+    novelty_distance,
     output_distribution,
     output_mean,
     seed_sampler,
-    visit_stats_core,
+    visit_stats,
 )
 
 COUNT_CAP = 10
@@ -206,7 +206,7 @@ def _fill_joint(sid, a, sv, c_off, c_len, pool_v, pool_c, arrs, joint, dim, rela
     the same cumulative probabilities, so one shared draw picks one whole outcome. Returns
     (disagreement counted once per feature, probability that nothing changes)."""
     n, dis = output_distribution(arrs, joint, x, buf_v, buf_p)
-    vectors = arrs[21]
+    vectors = arrs.joint_vectors
     p_stay = 1.0 if n == 0 else 0.0
     for q in range(n):
         row = int(buf_v[q])
@@ -252,7 +252,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
             x[dim + n_act * (1 + k) + h] = 1.0
     dis_total = 0.0
     p_stay = 1.0  # predicted probability that the state does not change
-    joint = arrs[22][0]
+    joint = arrs.joint_output
     if joint >= 0:
         dis_total, p_stay = _fill_joint(sid, a, sv, c_off, c_len, pool_v, pool_c, arrs, joint,
                                         dim, relative, counters, x, buf_v, buf_p)
@@ -274,7 +274,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
                 pool_v[off + q] = buf_v[q]
                 acc += buf_p[q]
                 pool_c[off + q] = acc
-                if abs(buf_v[q] - same) <= arrs[10][f]:
+                if abs(buf_v[q] - same) <= arrs.output_tol[f]:
                     p_f += buf_p[q]
             pool_c[off + n - 1] = 1.0
             p_stay *= p_f
@@ -294,8 +294,7 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
     if fparams[10] >= 0.0 or fparams[5] > 0.0 or keep_to_known:
         key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
     if fparams[10] >= 0.0 or fparams[5] > 0.0:  # exact_k or explicit exploration
-        n_seen, r_sum, t_sum = visit_stats_core(key, a, ee[0], visit_start, ee[1], ee[2],
-                                                ee[3])
+        n_seen, r_sum, t_sum = visit_stats(key, a, ee[0], visit_start, ee[1], ee[2], ee[3])
         if fparams[10] >= 0.0 and n_seen > 0 and not np.isnan(r_sum):
             w = n_seen / (n_seen + fparams[10])  # blend in what was seen here
             r = w * r_sum / n_seen + (1.0 - w) * r
@@ -309,8 +308,8 @@ def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start
     if known or fparams[12] == 0.0:
         bonus = fparams[3] * dis_total
         if fparams[4] != 0.0:
-            bonus += fparams[4] * novelty_core(sv[:dim], a, visit_states, visit_start, lows,
-                                               highs)
+            bonus += fparams[4] * novelty_distance(sv[:dim], a, visit_states, visit_start,
+                                                   lows, highs)
     if fparams[5] > 0.0 and dis_total >= fparams[7] and p_stay >= fparams[9]:
         if n_seen < fparams[5] and (known or fparams[11] == 0.0):
             if fparams[8] != 0.0:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
@@ -332,7 +331,7 @@ def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cach
     Status 1: the state table, 2: the prediction pool needs to grow first."""
     gamma, lam, bonus_scale = fparams[0], fparams[1], fparams[2]
     # One draw for all of a step's features (joint effects: the pools are laid out so).
-    coupled = fparams[13] != 0.0 or arrs[22][0] >= 0
+    coupled = fparams[13] != 0.0 or arrs.joint_output >= 0
     max_depth, dim, n_act, n_hist, relative, episodic, need = (
         iparams[0], iparams[1], iparams[2], iparams[3], iparams[4], iparams[5], iparams[6])
     c_ver, c_r, c_t, c_b, c_off, c_len = cache
@@ -681,7 +680,7 @@ class UCTPlanner:
         if self.history or self._snapshot is None:
             return stay
         c_ver, _, c_t, _, c_off, c_len = self._cache
-        tol = self._arrs[10]
+        tol = self._arrs.output_tol
         relative = bool(self._snapshot.relative)
         s = self._states[sid, : self.dim]
         for a in range(self.num_actions):

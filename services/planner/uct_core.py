@@ -17,8 +17,8 @@ from services.planner.interface import PolicyRows
 from services.planner.uct import VANIR_SCALES, Exploration, UCTPlanner, resolve_nstates
 from shared.config import PlannerConfig
 from shared.description import EnvSpec
+from shared.forest.format import ForestSnapshot
 from shared.options import option, resolved
-from shared.snapshots.forest import ForestSnapshot
 
 # nstates' default on the car velocity task: the thesis's car bins.
 DEFAULT_NSTATES: dict[str, list[int]] = {"carvel": [12, 48, 4, 10]}

@@ -13,8 +13,8 @@ from services.planner.interface import PolicyRows
 from services.planner.value_iteration import solve
 from shared.config import PlannerConfig
 from shared.description import EnvSpec
+from shared.forest.format import ForestSnapshot
 from shared.options import option, resolved
-from shared.snapshots.forest import ForestSnapshot
 from shared.snapshots.tabular import TabularModel
 
 

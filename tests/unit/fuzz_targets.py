@@ -94,7 +94,7 @@ def deliver(payload: bytes, msg_type: type[Message],
     except Rejected as exc:
         return f"rejected:{exc.reason}"
     if isinstance(msg, ModelSnapshot) and msg.model is not None:
-        from shared.snapshots.forest import ForestSnapshot
+        from shared.forest.format import ForestSnapshot
 
         loader = ForestSnapshot if msg.agent == "texplore" else TabularModel
         try:

@@ -10,7 +10,9 @@ import pytest
 
 from services.env.taxi import Taxi
 from services.learner.texplore import TexploreModel
-from shared.snapshots.forest import ForestSnapshot, Prediction, seed_sampler
+from shared.forest import inference
+from shared.forest.format import ForestSnapshot
+from shared.forest.inference import Prediction, seed_sampler
 from shared.transition import Transition
 
 
@@ -40,7 +42,7 @@ def test_round_trip(model: TexploreModel) -> None:
     for k, v in snap.to_dict().items():
         assert np.array_equal(np.asarray(v), np.asarray(back.to_dict()[k])), k
     for s, a in _queries(20):
-        assert back.predict(s, a).reward == snap.predict(s, a).reward
+        assert inference.predict(back, s, a).reward == inference.predict(snap, s, a).reward
 
 
 def _assert_same_prediction(want: Prediction, got: Prediction) -> None:
@@ -56,19 +58,19 @@ def _assert_same_prediction(want: Prediction, got: Prediction) -> None:
 def test_snapshot_inference_equals_the_model(model: TexploreModel) -> None:
     snap = model.snapshot()
     for s, a in _queries():
-        _assert_same_prediction(model.predict(s, a), snap.predict(s, a))
+        _assert_same_prediction(model.predict(s, a), inference.predict(snap, s, a))
 
 
 def test_sampler_follows_the_predicted_distribution(model: TexploreModel) -> None:
     snap = model.snapshot()
     seed_sampler(3)
     s, a = [2, 2, 4, 1], 0
-    pred = snap.predict(s, a)
+    pred = inference.predict(snap, s, a)
     n = 4000
-    rows = np.array([snap.sample(s, a)[0][0] for _ in range(n)])
+    rows = np.array([inference.sample(snap, s, a)[0][0] for _ in range(n)])
     for v, p in zip(pred.values[0], pred.probs[0], strict=True):
         assert abs((rows == v).mean() - p) < 4 * math.sqrt(p * (1 - p) / n) + 1e-9
-    _, r, _ = snap.sample(s, a)
+    _, r, _ = inference.sample(snap, s, a)
     assert r == pred.reward
 
 
@@ -78,13 +80,13 @@ def test_novelty_is_the_nearest_scaled_l1_distance(model: TexploreModel) -> None
     for s, a in _queries(30):
         rows = snap.visit_states[snap.visit_start[a]:snap.visit_start[a + 1]]
         want = (np.abs(rows - np.array(s)) / spans).sum(axis=1).min() if len(rows) else 4.0
-        assert math.isclose(snap.novelty(s, a), want, abs_tol=1e-12)
+        assert math.isclose(inference.novelty(snap, s, a), want, abs_tol=1e-12)
 
 
 def test_empty_model_snapshot() -> None:
     snap = TexploreModel(Taxi().spec).snapshot()
     back = ForestSnapshot.from_dict(snap.to_dict())
-    pred = back.predict([0, 0, 0, 1], 2)
+    pred = inference.predict(back, [0, 0, 0, 1], 2)
     assert pred.reward == -0.001 and pred.term_prob == 0.0
     assert [v.tolist() for v in pred.values] == [[0.0], [0.0], [0.0], [1.0]]
 
@@ -195,7 +197,7 @@ def test_shrunk_snapshot_equals_the_shrunk_model() -> None:
         if k % 50 == 49:  # snapshots along the way: cached trees must follow the changes
             snap = m.snapshot()
             for q, act in _queries(40):
-                _assert_same_prediction(m.predict(q, act), snap.predict(q, act))
+                _assert_same_prediction(m.predict(q, act), inference.predict(snap, q, act))
     # Shrinking spreads probability: the shrunk model gives some outcomes the raw one never
     # predicts at that (state, action), and never removes one.
     wider = 0

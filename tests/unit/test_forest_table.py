@@ -12,6 +12,7 @@ from services.learner.texplore import TexploreModel
 from services.planner.cores import ValueIterationCore, parse_vi_options
 from services.planner.forest_table import check_tabulable, tabulate
 from shared.config import PlannerConfig
+from shared.forest import inference
 from shared.snapshots.tabular import TabularModel
 from shared.transition import Transition
 
@@ -60,7 +61,7 @@ def test_each_row_is_the_forests_prediction_and_the_table_is_a_valid_model(taxi)
     for row in rng.choice(model.num_states, size=12, replace=False):
         s = model.states[row]
         for a in range(env.spec.num_actions):
-            pred = snap.predict(s, a)
+            pred = inference.predict(snap, s, a)
             assert model.reward[row, a] == pytest.approx(pred.reward)
             assert model.terminal[row, a] == pytest.approx(pred.term_prob)
             want = {k: p * (1.0 - pred.term_prob) for k, p in _product(pred, env.spec).items()}
@@ -187,7 +188,7 @@ def test_the_core_solves_the_forest_to_its_bellman_fixed_point(taxi) -> None:
     assert tuple(root) in q
     # Check the root's values against the forest's own predictions, not the table's.
     for a in range(env.spec.num_actions):
-        pred = snap.predict(root, a)
+        pred = inference.predict(snap, root, a)
         future = sum(p * q[k].max() for k, p in _product(pred, env.spec).items())
         want = pred.reward + gamma * (1.0 - pred.term_prob) * future
         assert q[tuple(root)][a] == pytest.approx(want, abs=1e-3)

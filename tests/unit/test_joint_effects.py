@@ -12,7 +12,9 @@ from services.learner.texplore_agent import parse_options
 from services.planner.forest_table import tabulate
 from services.planner.uct import UCTPlanner
 from shared.description import EnvSpec, FeatureSpec
-from shared.snapshots.forest import ForestSnapshot, seed_sampler
+from shared.forest import inference
+from shared.forest.format import ForestSnapshot
+from shared.forest.inference import seed_sampler
 from shared.transition import Transition
 
 # Two features that always move together: action 0 adds (1, 1) half the time, action 1
@@ -45,7 +47,7 @@ def trained(joint: bool, seed: int = 0) -> TexploreModel:
 def sampled_changes(snap: ForestSnapshot, n: int = 400) -> set[tuple[float, float]]:
     seed_sampler(5)
     s = np.array([4.0, 6.0])
-    return {tuple(snap.sample(s, 0)[0] - s) for _ in range(n)}
+    return {tuple(inference.sample(snap, s, 0)[0] - s) for _ in range(n)}
 
 
 def test_joint_samples_only_changes_seen_together() -> None:
@@ -62,14 +64,14 @@ def test_joint_prediction_in_memory_equals_the_snapshot() -> None:
     assert sorted(map(tuple, snap.joint_vectors.tolist())) == [(-1.0, -1.0), (0.0, 0.0),
                                                               (1.0, 1.0)]
     for t in diagonal_data(40, seed=9):
-        p, q = model.predict(t.s, t.a), snap.predict(t.s, t.a)
+        p, q = model.predict(t.s, t.a), inference.predict(snap, t.s, t.a)
         for f in range(SPEC.dim):
             np.testing.assert_allclose(p.values[f], q.values[f])
             np.testing.assert_allclose(p.probs[f], q.probs[f])
         assert p.reward == pytest.approx(q.reward)
         assert p.disagreement == pytest.approx(q.disagreement)
     # Each marginal is the joint outcome's: x + 1 exactly as often as y + 1.
-    p = snap.predict(np.array([4.0, 6.0]), 0)
+    p = inference.predict(snap, np.array([4.0, 6.0]), 0)
     np.testing.assert_allclose(p.values[0] + 2, p.values[1])
     np.testing.assert_allclose(p.probs[0], p.probs[1])
 
@@ -93,7 +95,7 @@ def test_value_iteration_table_rows_are_the_joint_outcomes() -> None:
     assert np.all(table.states[:, 1] - table.states[:, 0] == 2.0)
     row = table.index_of(np.array([4.0, 6.0]))
     pick = (table.trans_src == row) & (table.trans_action == 0)
-    pred = snap.predict(np.array([4.0, 6.0]), 0)
+    pred = inference.predict(snap, np.array([4.0, 6.0]), 0)
     got = {tuple(table.states[d]): p for d, p in zip(table.trans_dst[pick],
                                                      table.trans_prob[pick], strict=True)}
     want = dict(zip([(v, v + 2) for v in pred.values[0]], pred.probs[0], strict=True))

@@ -9,16 +9,33 @@ import numpy as np
 import pytest
 
 from services.env.mountaincar import MountainCar
-from services.learner.texplore.m5 import (
-    M5Arrays,
-    M5Tree,
-    best_split,
-    error_factor,
-    m5_predict,
-    m5_predict_many,
-    sdr,
-)
-from services.learner.texplore.m5_forest import M5Forest, M5ForestArrays, m5_forest_predict
+from services.learner.texplore.m5 import M5Tree, Node, best_split, error_factor, sdr
+from services.learner.texplore.m5_forest import M5Forest
+from shared.forest.format import M5Nodes, M5Trees
+from shared.forest.inference import m5_forest_predict, m5_tree_predict
+
+
+def _first_tree(trees: M5Trees, x: np.ndarray) -> float:
+    return m5_tree_predict(trees.nodes, trees.tree_root[0], trees.smooth_k, x)
+
+
+def _python_walk(tree: M5Tree, x: np.ndarray) -> float:
+    """The smoothed prediction walked over the tree's own nodes in Python floats, in the
+    jitted walk's order (top-down: acc += w k/(n+k) q; w *= n/(n+k); then acc + w q_leaf)."""
+    node: Node | None = tree.root
+    if node is None:
+        return 0.0
+    row, k = x.tolist(), tree.smooth_k
+    acc, w = 0.0, 1.0
+    while not node.is_leaf:
+        child = node.left if row[node.feature] <= node.threshold else node.right
+        assert child is not None
+        if k > 0.0:
+            nc = float(child.count)
+            acc += w * (k / (nc + k)) * node.model(row)
+            w = w * (nc / (nc + k))
+        node = child
+    return acc + w * node.model(row)
 
 
 def _step_plane(x: np.ndarray) -> np.ndarray:
@@ -86,13 +103,16 @@ def test_linear_function_prunes_to_one_leaf() -> None:
 def test_smoothing_formula_on_hand_arrays() -> None:
     # root: x0 <= 0.5 ? node 1 : node 4; node 1: x0 <= 0.2 ? node 2 : node 3.
     # Models q(x) = a x0 + b: root 2x+1, node1 -x+4, node2 3, node3 10x, node4 x-1.
-    arrays = M5Arrays(
-        feature=np.array([0, 0, -1, -1, -1], dtype=np.int32),
-        threshold=np.array([0.5, 0.2, 0.0, 0.0, 0.0]),
-        left=np.array([1, 2, -1, -1, -1], dtype=np.int32),
-        right=np.array([4, 3, -1, -1, -1], dtype=np.int32),
-        coef=np.array([[2.0, 1.0], [-1.0, 4.0], [0.0, 3.0], [10.0, 0.0], [1.0, -1.0]]),
-        count=np.array([40, 30, 5, 25, 10], dtype=np.int64),
+    arrays = M5Trees(
+        tree_root=np.array([0], dtype=np.int32),
+        nodes=M5Nodes(
+            feature=np.array([0, 0, -1, -1, -1], dtype=np.int32),
+            threshold=np.array([0.5, 0.2, 0.0, 0.0, 0.0]),
+            left=np.array([1, 2, -1, -1, -1], dtype=np.int32),
+            right=np.array([4, 3, -1, -1, -1], dtype=np.int32),
+            coef=np.array([[2.0, 1.0], [-1.0, 4.0], [0.0, 3.0], [10.0, 0.0], [1.0, -1.0]]),
+            count=np.array([40, 30, 5, 25, 10], dtype=np.int64),
+        ),
         smooth_k=15.0,
     )
     x = 0.1
@@ -101,14 +121,14 @@ def test_smoothing_formula_on_hand_arrays() -> None:
     p = (5 * p + 15 * (-x + 4)) / (5 + 15)  # at node 1
     p = (30 * p + 15 * (2 * x + 1)) / (30 + 15)  # at the root
     assert math.isclose(p, (30 * (15 + 15 * 3.9) / 20 + 15 * 1.2) / 45)
-    assert math.isclose(m5_predict(*arrays, np.array([x])), p, rel_tol=1e-14)
+    assert math.isclose(_first_tree(arrays, np.array([x])), p, rel_tol=1e-14)
     # Right branch, one level: leaf 4 under the root.
     x = 0.9
     want = (10 * (x - 1) + 15 * (2 * x + 1)) / 25
-    assert math.isclose(m5_predict(*arrays, np.array([x])), want, rel_tol=1e-14)
+    assert math.isclose(_first_tree(arrays, np.array([x])), want, rel_tol=1e-14)
     # k = 0: the leaf's model alone.
     plain = arrays._replace(smooth_k=0.0)
-    assert m5_predict(*plain, np.array([0.3])) == 10 * 0.3
+    assert _first_tree(plain, np.array([0.3])) == 10 * 0.3
     # The same formula holds for a fitted tree's Python prediction.
     rng = np.random.default_rng(2)
     xs = rng.random((300, 1))
@@ -126,25 +146,27 @@ def test_smoothing_formula_on_hand_arrays() -> None:
     assert math.isclose(tree.predict(q), p, rel_tol=1e-12)
 
 
-def test_numba_prediction_equals_python_prediction() -> None:
+def test_jitted_prediction_equals_a_python_walk() -> None:
     rng = np.random.default_rng(3)
     x = rng.random((500, 3))
     y = np.sin(4 * x[:, 0]) * (x[:, 1] > 0.3) + x[:, 2] ** 2 + rng.normal(0, 0.05, 500)
     for options in ({}, {"leaf_features": "all"}, {"smooth_k": 0.0}):
         tree = M5Tree(skip_prob=0.2, rng=rng, **options)
         tree.fit(x, y)
-        arrays = tree.to_arrays()
-        assert arrays.feature.size > 3
+        assert tree.to_arrays().nodes.feature.size > 3
         queries = rng.uniform(-0.5, 1.5, size=(300, 3))  # on and off the data
-        python = np.array([tree.predict(q) for q in queries])
-        jitted = np.array([m5_predict(*arrays, q) for q in queries])
+        python = np.array([_python_walk(tree, q) for q in queries])
+        jitted = np.array([tree.predict(q) for q in queries])
         assert np.array_equal(python, jitted)
-        assert np.array_equal(m5_predict_many(*arrays, queries), python)
+        assert np.array_equal(tree.predict_many(queries), python)
     forest = M5Forest(seed=4)
     forest.add_batch(x, y)
-    fa = forest.to_arrays()
     for q in queries[:50]:
-        assert forest.predict(q) == m5_forest_predict(*fa, q)
+        preds = [_python_walk(t, q) for t in forest.trees if t.root is not None]
+        assert forest.tree_predictions(q).tolist() == preds
+        mean = sum(preds) / len(preds)
+        std = math.sqrt(sum((p - mean) * (p - mean) for p in preds) / len(preds))
+        assert forest.predict(q) == (mean, std)
 
 
 def test_arrays_round_trip_and_validation() -> None:
@@ -153,20 +175,20 @@ def test_arrays_round_trip_and_validation() -> None:
     tree = M5Tree(rng=rng)
     tree.fit(x, np.abs(x[:, 0] - 0.5) + x[:, 1])
     arrays = tree.to_arrays()
-    back = M5Arrays.from_dict(arrays.to_dict(), n_inputs=2)
+    back = M5Trees.from_dict(arrays.to_dict(), n_inputs=2)
     q = np.array([0.3, 0.7])
-    assert m5_predict(*back, q) == tree.predict(q)
+    assert _first_tree(back, q) == tree.predict(q)
     bad = arrays.to_dict()
     bad["left"] = bad["left"].copy()
     bad["left"][0] = 0  # a child that is not after its parent
     with pytest.raises(ValueError, match="preorder"):
-        M5Arrays.from_dict(bad)
+        M5Trees.from_dict(bad)
     with pytest.raises(ValueError, match="inputs"):
-        M5Arrays.from_dict(arrays.to_dict(), n_inputs=3)
+        M5Trees.from_dict(arrays.to_dict(), n_inputs=3)
     forest = M5Forest(n_trees=3, seed=0)
     forest.add_batch(x, x[:, 0])
-    fa = M5ForestArrays.from_dict(forest.to_arrays().to_dict(), n_inputs=2)
-    assert m5_forest_predict(*fa, q) == forest.predict(q)
+    fa = M5Trees.from_dict(forest.to_arrays().to_dict(), n_inputs=2)
+    assert m5_forest_predict(fa, q) == forest.predict(q)
     with pytest.raises(ValueError, match="finite"):
         tree.fit(np.array([[np.nan, 0.0]]), np.array([1.0]))
     assert M5Tree().predict([0.0, 1.0]) == 0.0

@@ -9,7 +9,8 @@ from services.env.mountaincar import MountainCar, car_step
 from services.env.registry import make_env
 from services.learner.texplore import TexploreModel
 from services.planner.uct import UCTPlanner
-from shared.snapshots.forest import KIND_C45, KIND_M5, ForestSnapshot
+from shared.forest import inference
+from shared.forest.format import KIND_C45, KIND_M5, ForestSnapshot
 from shared.transition import Transition
 
 
@@ -50,7 +51,7 @@ def test_velocity_change_through_snapshot(car_model) -> None:
     snap = ForestSnapshot.from_dict(model.snapshot().to_dict())
     err, base = [], []
     for t in test:
-        p = snap.predict(t.s, t.a)
+        p = inference.predict(snap, t.s, t.a)
         mem = model.predict(t.s, t.a)
         np.testing.assert_allclose(p.values[1], mem.values[1], rtol=0, atol=1e-12)
         mean_v = float(p.values[1] @ p.probs[1])
@@ -59,7 +60,7 @@ def test_velocity_change_through_snapshot(car_model) -> None:
     assert np.mean(err) < 1.5e-3  # velocity range 0.14: ~1%
     assert np.mean(err) < 0.5 * np.mean(base)
     # sampling picks one tree's value
-    s2, r, _ = snap.sample(test[0].s, test[0].a)
+    s2, r, _ = inference.sample(snap, test[0].s, test[0].a)
     assert s2.shape == (2,) and np.isfinite(s2).all() and r < 0
 
 
@@ -166,7 +167,7 @@ def test_history_two_rooms_delay2() -> None:
     s = np.array([2.0, 8.0])
     # expected change of each feature, by current action a and the action h taken 2 ago
     m = np.array([[[float(p.values[f] @ p.probs[f]) - s[f] for f in range(2)]
-                   for p in (snap.predict(s, a, [1, h]) for h in range(na))]
+                   for p in (inference.predict(snap, s, a, [1, h]) for h in range(na))]
                   for a in range(na)])
     by_history = np.ptp(m, axis=1).sum(axis=1).mean()  # range over h, fixed a
     by_action = np.ptp(m, axis=0).sum(axis=1).mean()  # range over a, fixed h

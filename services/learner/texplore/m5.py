@@ -27,10 +27,8 @@ three passes, all as in M5:
    (within ``1e-4 x`` the root's sd, so exact fits prune to the simplest tree).
 3. **Smoothing**, at prediction: going up from the leaf, ``p' = (n p + k q) / (n + k)``
    with p the value from below, q the model at the node, n the rows of the child below and
-   ``k = smooth_k`` (15; 0 turns smoothing off). The code accumulates the same sum
-   top-down (``acc += w k/(n+k) q; w *= n/(n+k)``, then ``acc + w q_leaf``); the Python
-   :meth:`M5Tree.predict` and the jitted :func:`m5_predict` do the same float operations
-   in the same order, so they agree exactly.
+   ``k = smooth_k`` (15; 0 turns smoothing off), by the one jitted walk the snapshot uses
+   too (:func:`shared.forest.inference.m5_tree_predict`).
 
 Incremental rule (:meth:`M5Tree.add`). The whole tree is rebuilt when it holds fewer than
 ``2 * min_leaf`` rows or the data grew by ``refit_growth`` (25%) since the last full build:
@@ -41,18 +39,18 @@ smoothing); if the leaf's own (unsmoothed) model misses it by more than ``error_
 regrown from its rows, and the models on the path are refitted and re-pruned bottom-up
 (the split tests above the leaf are kept).
 
-:meth:`M5Tree.to_arrays` gives the tree as flat arrays (preorder, root 0) for
-:func:`m5_predict`; see :class:`M5Arrays`.
+:meth:`M5Tree.to_arrays` gives the tree as flat arrays (preorder, root 0), the one-tree case
+of :class:`shared.forest.format.M5Trees`, which every prediction walks.
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
-import numba as nb
 import numpy as np
 
-from shared.snapshots.forest import checked_array as _as_array
+from shared.forest.format import M5Nodes, M5Trees
+from shared.forest.inference import m5_forest_predict_many, m5_tree_predict
 
 MIN_LEAF = 4  # rows a leaf keeps at least (M5': no split below 4 cases per side)
 SD_FRACTION = 0.05  # Quinlan: stop when the node's sd is below 5% of the root's
@@ -235,7 +233,7 @@ class M5Tree:
         self.version = 0  # bumped whenever predictions may have changed
         self.full_builds = 0
         self.local_builds = 0
-        self._arrays: M5Arrays | None = None
+        self._arrays: M5Trees | None = None
         self._arrays_version = -1
 
     # -- data -----------------------------------------------------------------------------
@@ -457,42 +455,21 @@ class M5Tree:
 
     # -- prediction -----------------------------------------------------------------------
 
-    def _predict_list(self, x: list[float]) -> float:
-        node = self.root
-        if node is None:
-            return 0.0
-        k = self.smooth_k
-        acc, w = 0.0, 1.0
-        while not node.is_leaf:
-            child = node.left if x[node.feature] <= node.threshold else node.right
-            assert child is not None
-            if k > 0.0:
-                nc = float(child.count)
-                acc += w * (k / (nc + k)) * node.model(x)
-                w = w * (nc / (nc + k))
-            node = child
-        return acc + w * node.model(x)
-
     def predict(self, x_row: Any) -> float:
-        """Smoothed prediction at ``x_row`` (pure Python walk); 0.0 for an empty tree."""
-        x = np.asarray(x_row, dtype=np.float64).reshape(-1)
+        """Smoothed prediction at ``x_row`` (jitted, over :meth:`to_arrays`); 0.0 for an
+        empty tree."""
+        x = np.ascontiguousarray(np.asarray(x_row, dtype=np.float64).reshape(-1))
         if self.dim >= 0 and x.size != self.dim:
             raise ValueError(f"x_row has {x.size} inputs, the tree has {self.dim}")
-        return self._predict_list(x.tolist())
+        a = self.to_arrays()
+        return float(m5_tree_predict(a.nodes, a.tree_root[0], a.smooth_k, x))
 
     def predict_many(self, x: Any) -> np.ndarray:
         """Predictions for the rows of ``x`` (jitted, over :meth:`to_arrays`)."""
         xs = np.ascontiguousarray(np.asarray(x, dtype=np.float64))
         if xs.ndim != 2 or (self.dim >= 0 and xs.shape[1] != self.dim):
             raise ValueError(f"x must be (n, {self.dim}), got {xs.shape}")
-        return m5_predict_many(*self.to_arrays(), xs)
-
-    def leaf(self, x_row: Any) -> Node | None:
-        x = np.asarray(x_row, dtype=np.float64).reshape(-1)
-        node = self.root
-        while node is not None and not node.is_leaf:
-            node = node.left if x[node.feature] <= node.threshold else node.right
-        return node
+        return m5_forest_predict_many(self.to_arrays(), xs)[0]
 
     def nodes_preorder(self) -> list[Node]:
         out: list[Node] = []
@@ -509,8 +486,9 @@ class M5Tree:
     def n_leaves(self) -> int:
         return sum(1 for nd in self.nodes_preorder() if nd.is_leaf)
 
-    def to_arrays(self) -> M5Arrays:
-        """The tree as flat arrays (cached until the tree changes); see :class:`M5Arrays`."""
+    def to_arrays(self) -> M5Trees:
+        """The tree as flat arrays, nodes in preorder from root 0 (cached until the tree
+        changes): the one-tree case of :class:`M5Trees`, root -1 while it has no data."""
         if self._arrays is not None and self._arrays_version == self.version:
             return self._arrays
         nodes = self.nodes_preorder()
@@ -531,149 +509,8 @@ class M5Tree:
                 threshold[k] = nd.threshold
                 left[k] = index[id(nd.left)]
                 right[k] = index[id(nd.right)]
-        self._arrays = M5Arrays(feature, threshold, left, right, coef, count, self.smooth_k)
+        root = np.array([0 if m else -1], dtype=np.int32)
+        self._arrays = M5Trees(root, M5Nodes(feature, threshold, left, right, coef, count),
+                               self.smooth_k)
         self._arrays_version = self.version
         return self._arrays
-
-
-# -- flat arrays and jitted inference ------------------------------------------------------
-
-
-class M5Arrays(NamedTuple):
-    """One tree, nodes in preorder (root 0, a child's index above its parent's); ``m``
-    nodes, ``d`` inputs. An empty tree has m = 0 and predicts 0.0.
-
-    - ``feature`` (m,) int32: the input node i tests, -1 at a leaf;
-    - ``threshold`` (m,) float64: ``x[feature] <= threshold`` goes ``left``, else ``right``;
-    - ``left``, ``right`` (m,) int32: children, -1 at a leaf;
-    - ``coef`` (m, d + 1) float64: every node's linear model, weights then intercept
-      (``coef[i, :d] . x + coef[i, d]``), the leaf's for prediction, the others' for
-      smoothing;
-    - ``count`` (m,) int64: training rows at the node (the n of smoothing);
-    - ``smooth_k``: float, M5's k (0: no smoothing).
-
-    ``m5_predict(*arrays, x)`` evaluates it.
-    """
-
-    feature: np.ndarray
-    threshold: np.ndarray
-    left: np.ndarray
-    right: np.ndarray
-    coef: np.ndarray
-    count: np.ndarray
-    smooth_k: float
-
-    def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = dict(self._asdict())
-        d["smooth_k"] = float(self.smooth_k)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], n_inputs: int | None = None) -> M5Arrays:
-        """Build from :meth:`to_dict` output, checking everything; ValueError on bad data."""
-        if not isinstance(d, dict):
-            raise ValueError(f"M5 arrays must be a dict, got {type(d).__name__}")
-        missing = [k for k in cls._fields if k not in d]
-        if missing:
-            raise ValueError(f"M5 arrays lack {missing}")
-        arrs = {k: _as_array(k, d[k], dt, nd) for k, (dt, nd) in _TREE_ARRAYS.items()}
-        k = d["smooth_k"]
-        if isinstance(k, bool) or not isinstance(k, int | float | np.integer | np.floating) \
-                or not np.isfinite(k) or k < 0:
-            raise ValueError("smooth_k must be a finite number >= 0")
-        out = cls(**arrs, smooth_k=float(k))
-        problem = tree_arrays_problem(*out[:6], n_inputs)
-        if problem is not None:
-            raise ValueError(f"invalid M5 arrays: {problem}")
-        return out
-
-
-_TREE_ARRAYS: dict[str, tuple[Any, int]] = {
-    "feature": (np.int32, 1),
-    "threshold": (np.float64, 1),
-    "left": (np.int32, 1),
-    "right": (np.int32, 1),
-    "coef": (np.float64, 2),
-    "count": (np.int64, 1),
-}
-
-
-def tree_arrays_problem(feature: np.ndarray, threshold: np.ndarray, left: np.ndarray,
-                        right: np.ndarray, coef: np.ndarray, count: np.ndarray,
-                        n_inputs: int | None = None, roots: np.ndarray | None = None
-                        ) -> str | None:
-    """What is wrong with these node arrays (None: fine). ``roots``: the trees' root nodes
-    when several trees are stacked (default: one tree rooted at 0)."""
-    m = feature.size
-    for name, arr in (("threshold", threshold), ("left", left), ("right", right),
-                      ("count", count)):
-        if arr.shape != (m,):
-            return f"{name} must have shape ({m},) like feature"
-    if coef.ndim != 2 or coef.shape[0] != m or coef.shape[1] < 2:
-        return f"coef must have shape ({m}, d + 1) with d >= 1"
-    d = coef.shape[1] - 1
-    if n_inputs is not None and d != n_inputs:
-        return f"coef has {d} inputs, expected {n_inputs}"
-    if not (np.all(np.isfinite(coef)) and np.all(np.isfinite(threshold))):
-        return "coef and threshold must be finite"
-    if np.any(count < 0):
-        return "count must be >= 0"
-    internal = feature >= 0
-    idx = np.arange(m)
-    if np.any(feature >= d):
-        return f"feature out of range -1..{d - 1}"
-    if np.any(feature < -1):
-        return "feature must be -1 (leaf) or an input index"
-    if np.any(internal & ((left <= idx) | (right <= idx) | (left >= m) | (right >= m))):
-        return "an internal node's children must come after it (preorder) and exist"
-    if np.any(~internal & ((left != -1) | (right != -1))):
-        return "a leaf's children must be -1"
-    if roots is None:
-        return None
-    if np.any((roots < -1) | (roots >= m)):
-        return "tree_root out of range"
-    return None
-
-
-@nb.njit(cache=True)
-def _node_model(coef, node, x):
-    d = coef.shape[1] - 1
-    q = coef[node, d]
-    for j in range(d):
-        q += coef[node, j] * x[j]
-    return q
-
-
-@nb.njit(cache=True)
-def m5_predict_at(root, feature, threshold, left, right, coef, count, smooth_k, x):
-    """Smoothed prediction of the tree rooted at node ``root`` (0.0 when root < 0)."""
-    if root < 0:
-        return 0.0
-    node = root
-    acc = 0.0
-    w = 1.0
-    while feature[node] >= 0:
-        child = left[node] if x[feature[node]] <= threshold[node] else right[node]
-        if smooth_k > 0.0:
-            nc = float(count[child])
-            acc += w * (smooth_k / (nc + smooth_k)) * _node_model(coef, node, x)
-            w = w * (nc / (nc + smooth_k))
-        node = child
-    return acc + w * _node_model(coef, node, x)
-
-
-@nb.njit(cache=True)
-def m5_predict(feature, threshold, left, right, coef, count, smooth_k, x):
-    """The tree's smoothed prediction at ``x`` (float64 (d,)); 0.0 for an empty tree.
-    Equal, bit for bit, to :meth:`M5Tree.predict`."""
-    if feature.size == 0:
-        return 0.0
-    return m5_predict_at(0, feature, threshold, left, right, coef, count, smooth_k, x)
-
-
-@nb.njit(cache=True)
-def m5_predict_many(feature, threshold, left, right, coef, count, smooth_k, xs):
-    out = np.empty(xs.shape[0])
-    for i in range(xs.shape[0]):
-        out[i] = m5_predict(feature, threshold, left, right, coef, count, smooth_k, xs[i])
-    return out

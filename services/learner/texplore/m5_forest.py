@@ -8,68 +8,23 @@ the uncertainty their standard deviation (population, ddof 0). With no data at a
 forest predicts (0.0, 0.0): "no change, no disagreement", like the C4.5 forest's empty
 model; check :attr:`M5Forest.num_experiences` to tell.
 
-:meth:`M5Forest.to_arrays` stacks the trees (see :class:`M5ForestArrays`);
-:func:`m5_forest_predict` evaluates them jitted and gives exactly :meth:`predict`'s values.
+:meth:`M5Forest.to_arrays` stacks the trees (:class:`shared.forest.format.M5Trees`); every
+prediction is the shared jitted walk over them (:mod:`shared.forest.inference`).
 """
 
 from __future__ import annotations
 
-import math
-from typing import Any, NamedTuple
+from typing import Any
 
-import numba as nb
 import numpy as np
 
-from services.learner.texplore.m5 import (
-    _TREE_ARRAYS,
-    M5Tree,
-    _as_array,
-    m5_predict_at,
-    tree_arrays_problem,
+from services.learner.texplore.m5 import M5Tree
+from shared.forest.format import M5Nodes, M5Trees
+from shared.forest.inference import (
+    m5_forest_predict,
+    m5_forest_predict_many,
+    m5_tree_predictions,
 )
-
-
-class M5ForestArrays(NamedTuple):
-    """All trees' nodes concatenated (each tree's block in preorder, children as global
-    indices); ``tree_root`` (n_trees,) int32 is each tree's root node, -1 for a tree that
-    has no data yet. The node arrays are laid out as in
-    :class:`services.learner.texplore.m5.M5Arrays`."""
-
-    tree_root: np.ndarray
-    feature: np.ndarray
-    threshold: np.ndarray
-    left: np.ndarray
-    right: np.ndarray
-    coef: np.ndarray
-    count: np.ndarray
-    smooth_k: float
-
-    def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = dict(self._asdict())
-        d["smooth_k"] = float(self.smooth_k)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], n_inputs: int | None = None) -> M5ForestArrays:
-        """Build from :meth:`to_dict` output, checking everything; ValueError on bad data."""
-        if not isinstance(d, dict):
-            raise ValueError(f"M5 forest arrays must be a dict, got {type(d).__name__}")
-        missing = [k for k in cls._fields if k not in d]
-        if missing:
-            raise ValueError(f"M5 forest arrays lack {missing}")
-        roots = _as_array("tree_root", d["tree_root"], np.int32, 1)
-        if roots.size < 1:
-            raise ValueError("tree_root needs at least one tree")
-        arrs = {k: _as_array(k, d[k], dt, nd) for k, (dt, nd) in _TREE_ARRAYS.items()}
-        k = d["smooth_k"]
-        if isinstance(k, bool) or not isinstance(k, int | float | np.integer | np.floating) \
-                or not np.isfinite(k) or k < 0:
-            raise ValueError("smooth_k must be a finite number >= 0")
-        out = cls(roots, **arrs, smooth_k=float(k))
-        problem = tree_arrays_problem(*out[1:7], n_inputs, roots=roots)
-        if problem is not None:
-            raise ValueError(f"invalid M5 forest arrays: {problem}")
-        return out
 
 
 class M5Forest:
@@ -93,7 +48,7 @@ class M5Forest:
         self.trees = [M5Tree(skip_prob=skip_prob, rng=np.random.default_rng(s),
                              **tree_options) for s in seqs[1:]]
         self.num_experiences = 0
-        self._arrays: M5ForestArrays | None = None
+        self._arrays: M5Trees | None = None
         self._arrays_version: tuple[int, ...] = ()
 
     @property
@@ -141,32 +96,25 @@ class M5Forest:
 
     def tree_predictions(self, x: Any) -> np.ndarray:
         """Each non-empty tree's prediction at ``x``, in tree order."""
-        return np.array([t.predict(x) for t in self.trees if t.root is not None])
+        a = self.to_arrays()
+        out = np.empty(self.n_trees)
+        n = m5_tree_predictions(a.nodes, a.tree_root, a.smooth_k, _row(x), out)
+        return out[:n]
 
     def predict(self, x: Any) -> tuple[float, float]:
         """(mean, std) of the non-empty trees' predictions at ``x``; (0, 0) with no data."""
-        preds = self.tree_predictions(x).tolist()
-        m = len(preds)
-        if m == 0:
-            return 0.0, 0.0
-        s = 0.0
-        for p in preds:
-            s += p
-        mean = s / m
-        v = 0.0
-        for p in preds:
-            v += (p - mean) * (p - mean)
-        return mean, math.sqrt(v / m)
+        mean, std = m5_forest_predict(self.to_arrays(), _row(x))
+        return float(mean), float(std)
 
     def predict_many(self, x: Any) -> tuple[np.ndarray, np.ndarray]:
-        """(means, stds) for the rows of ``x`` (jitted, over :meth:`to_arrays`)."""
+        """(means, stds) for the rows of ``x``."""
         xs = np.ascontiguousarray(np.asarray(x, dtype=np.float64))
         if xs.ndim != 2:
             raise ValueError(f"x must be (n, d), got {xs.shape}")
-        return m5_forest_predict_many(*self.to_arrays(), xs)
+        return m5_forest_predict_many(self.to_arrays(), xs)
 
-    def to_arrays(self) -> M5ForestArrays:
-        """All trees stacked (cached until a tree changes); see :class:`M5ForestArrays`."""
+    def to_arrays(self) -> M5Trees:
+        """All trees stacked, children as global indices (cached until a tree changes)."""
         if self._arrays is not None and self._arrays_version == self.version:
             return self._arrays
         dims = {t.dim for t in self.trees if t.dim >= 0}
@@ -175,57 +123,23 @@ class M5Forest:
         parts = []
         offset = 0
         for t, tree in enumerate(self.trees):
-            a = tree.to_arrays()
+            a = tree.to_arrays().nodes
             m = a.feature.size
             if m == 0:
                 continue
             roots[t] = offset
             left = np.where(a.left >= 0, a.left + offset, -1).astype(np.int32)
             right = np.where(a.right >= 0, a.right + offset, -1).astype(np.int32)
-            parts.append((a.feature, a.threshold, left, right, a.coef, a.count))
+            parts.append(M5Nodes(a.feature, a.threshold, left, right, a.coef, a.count))
             offset += m
         if parts:
-            cols = [np.concatenate([p[i] for p in parts]) for i in range(6)]
+            nodes = M5Nodes(*(np.concatenate(col) for col in zip(*parts, strict=True)))
         else:
-            cols = [np.empty(0, np.int32), np.empty(0), np.empty(0, np.int32),
-                    np.empty(0, np.int32), np.empty((0, d + 1)), np.empty(0, np.int64)]
-        k = self.trees[0].smooth_k
-        self._arrays = M5ForestArrays(roots, *cols, smooth_k=k)
+            nodes = M5Nodes.empty(d)
+        self._arrays = M5Trees(roots, nodes, self.trees[0].smooth_k)
         self._arrays_version = self.version
         return self._arrays
 
 
-@nb.njit(cache=True)
-def m5_forest_predict(tree_root, feature, threshold, left, right, coef, count, smooth_k, x):
-    """(mean, std) over the non-empty trees at ``x``; (0.0, 0.0) when all are empty.
-    Equal, bit for bit, to :meth:`M5Forest.predict`."""
-    n_trees = tree_root.size
-    preds = np.empty(n_trees)
-    m = 0
-    for t in range(n_trees):
-        r = tree_root[t]
-        if r >= 0:
-            preds[m] = m5_predict_at(r, feature, threshold, left, right, coef, count,
-                                     smooth_k, x)
-            m += 1
-    if m == 0:
-        return 0.0, 0.0
-    s = 0.0
-    for i in range(m):
-        s += preds[i]
-    mean = s / m
-    v = 0.0
-    for i in range(m):
-        v += (preds[i] - mean) * (preds[i] - mean)
-    return mean, np.sqrt(v / m)
-
-
-@nb.njit(cache=True)
-def m5_forest_predict_many(tree_root, feature, threshold, left, right, coef, count,
-                           smooth_k, xs):
-    means = np.empty(xs.shape[0])
-    stds = np.empty(xs.shape[0])
-    for i in range(xs.shape[0]):
-        means[i], stds[i] = m5_forest_predict(tree_root, feature, threshold, left, right,
-                                              coef, count, smooth_k, xs[i])
-    return means, stds
+def _row(x: Any) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(x, dtype=np.float64).reshape(-1))

@@ -35,14 +35,8 @@ from services.learner.texplore.c45 import C45Tree, shrunk_leaf_distributions
 from services.learner.texplore.forest import Forest
 from services.learner.texplore.m5_forest import M5Forest
 from shared.description import EnvSpec
-from shared.snapshots.forest import (
-    KIND_C45,
-    KIND_M5,
-    NO_DATA_REWARD,
-    ForestSnapshot,
-    Prediction,
-    encode_input,
-)
+from shared.forest.format import KIND_C45, KIND_M5, C45Nodes, ForestSnapshot, M5Nodes
+from shared.forest.inference import NO_DATA_REWARD, Prediction, encode_input
 from shared.transition import Transition
 
 MERGE_FRACTION = 1e-4  # outcomes closer than this fraction of the output's range merge
@@ -292,11 +286,11 @@ class TexploreModel:
     # -- snapshot -------------------------------------------------------------------------
 
     def _flat_tree(self, key: int, tree: C45Tree, forest: Forest, class_values: np.ndarray
-                   ) -> tuple:
-        """A tree's flat arrays; an unchanged shape only refreshes its dirty leaves' probs
-        (the cached arrays are private: :meth:`snapshot` concatenates copies). With leaf
-        shrinkage every count on a changed tree's paths moves its leaves, so a changed tree
-        is flattened anew."""
+                   ) -> C45Nodes:
+        """A tree's flat arrays (local indices); an unchanged shape only refreshes its dirty
+        leaves' probs (the cached arrays are private: :meth:`snapshot` concatenates copies).
+        With leaf shrinkage every count on a changed tree's paths moves its leaves, so a
+        changed tree is flattened anew."""
         cached = self._flat_cache.get(key)
         shrunk: dict[int, np.ndarray] | None = None
         if forest.leaf_shrink > 0:
@@ -306,7 +300,7 @@ class TexploreModel:
                                                forest.leaf_shrink)
         elif cached is not None and cached[0] == tree.shape_version:
             flat, where = cached[1], cached[2]
-            probs = flat[8]
+            probs = flat.leaf_probs
             for n in tree.dirty_leaves:
                 q0 = where[id(n)]
                 probs[q0:q0 + n.counts.size] = n.counts / n.counts.sum()
@@ -339,9 +333,9 @@ class TexploreModel:
             else:
                 feat[k], kind[k], thr[k] = n.split.feature, n.split.kind, n.split.threshold
                 tru[k], fal[k] = pos[id(n.true)], pos[id(n.false)]
-        flat = (feat, kind, thr, tru, fal, leaf, np.array(starts, np.int64),
-                np.concatenate(vals) if vals else np.empty(0),
-                np.concatenate(probs) if probs else np.empty(0))
+        flat = C45Nodes(feat, kind, thr, tru, fal, leaf, np.array(starts, np.int64),
+                        np.concatenate(vals) if vals else np.empty(0),
+                        np.concatenate(probs) if probs else np.empty(0))
         version = tree.shape_version if shrunk is None else ("shrunk", tree.version,
                                                               class_values.size)
         self._flat_cache[key] = (version, flat, where)
@@ -352,7 +346,7 @@ class TexploreModel:
         """The model as flat arrays (unchanged trees reuse their cached arrays)."""
         n_out = len(self.forests)
         roots = np.full((n_out, self.n_trees), -1, np.int32)
-        parts: list[tuple] = []
+        parts: list[C45Nodes] = []  # global indices; leaf_start without its leading 0
         n_nodes = n_leaves = n_vals = 0
         for o, forest in enumerate(self.forests):
             if isinstance(forest, M5Output):
@@ -361,22 +355,22 @@ class TexploreModel:
             for t, tree in enumerate(forest.trees):
                 if tree.root is None:
                     continue
-                feat, kind, thr, tru, fal, leaf, starts, vals, probs = self._flat_tree(
-                    o * self.n_trees + t, tree, forest, cv)
+                flat = self._flat_tree(o * self.n_trees + t, tree, forest, cv)
                 roots[o, t] = n_nodes
-                internal = leaf < 0
-                parts.append((
-                    feat, kind, thr,
-                    np.where(internal, tru + n_nodes, -1), np.where(internal, fal + n_nodes, -1),
-                    np.where(internal, -1, leaf + n_leaves), starts[1:] + n_vals, vals, probs,
+                internal = flat.leaf < 0
+                parts.append(flat._replace(
+                    true=np.where(internal, flat.true + n_nodes, -1),
+                    false=np.where(internal, flat.false + n_nodes, -1),
+                    leaf=np.where(internal, -1, flat.leaf + n_leaves),
+                    leaf_start=flat.leaf_start[1:] + n_vals,
                 ))
-                n_nodes += feat.size
-                n_leaves += starts.size - 1
-                n_vals += vals.size
+                n_nodes += flat.feature.size
+                n_leaves += flat.leaf_start.size - 1
+                n_vals += flat.leaf_values.size
 
-        def cat(k: int, dtype: Any) -> np.ndarray:
-            return np.concatenate([p[k] for p in parts]).astype(dtype) if parts else \
-                np.empty(0, dtype)
+        def cat(field: str, dtype: Any) -> np.ndarray:
+            return np.concatenate([getattr(p, field) for p in parts]).astype(dtype) \
+                if parts else np.empty(0, dtype)
 
         m5_root = np.full((n_out, self.n_trees), -1, np.int32)
         m5_parts = []
@@ -385,18 +379,16 @@ class TexploreModel:
             if not isinstance(forest, M5Output):
                 continue
             fa = forest.forest.to_arrays()
-            if fa.feature.size == 0:
+            nodes = fa.nodes
+            if nodes.feature.size == 0:
                 continue
             m5_root[o] = np.where(fa.tree_root >= 0, fa.tree_root + m5_n, -1)
-            m5_parts.append((fa.feature, fa.threshold,
-                             np.where(fa.left >= 0, fa.left + m5_n, -1),
-                             np.where(fa.right >= 0, fa.right + m5_n, -1), fa.coef, fa.count))
-            m5_n += fa.feature.size
-
-        def m5cat(k: int, dtype: Any) -> np.ndarray:
-            if m5_parts:
-                return np.concatenate([p[k] for p in m5_parts]).astype(dtype)
-            return np.empty((0, self.n_inputs + 1) if k == 4 else 0, dtype)
+            m5_parts.append(nodes._replace(left=np.where(nodes.left >= 0, nodes.left + m5_n, -1),
+                                           right=np.where(nodes.right >= 0, nodes.right + m5_n,
+                                                          -1)))
+            m5_n += nodes.feature.size
+        m5 = M5Nodes(*(np.concatenate(col) for col in zip(*m5_parts, strict=True))) \
+            if m5_parts else M5Nodes.empty(self.n_inputs)
 
         visit_rows = [np.array([e[0] for e in v.values()]).reshape(-1, self.dim)
                       for v in self._visits]
@@ -408,19 +400,20 @@ class TexploreModel:
             n_trees=self.n_trees, relative=int(self.relative), episodic=int(self.spec.episodic),
             num_experiences=self._n, lows=self.spec.lows, highs=self.spec.highs,
             output_tol=self._tols.copy(), tree_root=roots,
-            node_feature=cat(0, np.int32), node_kind=cat(1, np.int8),
-            node_threshold=cat(2, np.float64), node_true=cat(3, np.int32),
-            node_false=cat(4, np.int32), node_leaf=cat(5, np.int32),
-            leaf_start=np.r_[0, cat(6, np.int64)].astype(np.int64),
-            leaf_values=cat(7, np.float64), leaf_probs=cat(8, np.float64),
+            node_feature=cat("feature", np.int32), node_kind=cat("kind", np.int8),
+            node_threshold=cat("threshold", np.float64), node_true=cat("true", np.int32),
+            node_false=cat("false", np.int32), node_leaf=cat("leaf", np.int32),
+            leaf_start=np.r_[0, cat("leaf_start", np.int64)].astype(np.int64),
+            leaf_values=cat("leaf_values", np.float64),
+            leaf_probs=cat("leaf_probs", np.float64),
             visit_states=np.concatenate(visit_rows) if self._n else np.empty((0, self.dim)),
             visit_start=np.r_[0, np.cumsum([r.shape[0] for r in visit_rows])].astype(np.int64),
             visit_counts=visit_counts, visit_rewards=visit_sums[:, 0],
             visit_terms=visit_sums[:, 1],
             output_kind=self.kinds.copy(), m5_root=m5_root,
-            m5_feature=m5cat(0, np.int32), m5_threshold=m5cat(1, np.float64),
-            m5_left=m5cat(2, np.int32), m5_right=m5cat(3, np.int32),
-            m5_coef=m5cat(4, np.float64), m5_count=m5cat(5, np.int64),
+            m5_feature=m5.feature.astype(np.int32), m5_threshold=m5.threshold.astype(np.float64),
+            m5_left=m5.left.astype(np.int32), m5_right=m5.right.astype(np.int32),
+            m5_coef=m5.coef.astype(np.float64), m5_count=m5.count.astype(np.int64),
             m5_smooth_k=np.full(n_out, self.smooth_k), m5_range=self._ranges.copy(),
             joint=int(self.joint),
             joint_vectors=np.array(self._joint_vectors, dtype=np.float64).reshape(-1, self.dim),

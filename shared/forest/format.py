@@ -1,4 +1,6 @@
-"""A TEXPLORE forest model as flat numpy arrays, and the inference everyone shares.
+"""A TEXPLORE forest model as flat numpy arrays: the snapshot the learner publishes (its
+wire format: :meth:`ForestSnapshot.to_dict`), its checks, and the named views the jitted
+inference in :mod:`shared.forest.inference` reads.
 
 Outputs, in order: one per state feature (its change s2_i - s_i when ``relative``, else its
 value s2_i), the reward, and the termination flag when ``episodic``. Output ``o`` has
@@ -45,10 +47,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-import numba as nb
 import numpy as np
 
-NO_DATA_REWARD = -0.001  # a model with no reward data predicts this (and self-transitions)
 PROB_TOL = 1e-6
 
 _ARRAYS: dict[str, tuple[Any, int]] = {
@@ -90,15 +90,140 @@ KIND_C45, KIND_M5 = 0, 1
 _INTS = ("dim", "num_actions", "history", "n_trees", "relative", "episodic", "num_experiences")
 
 
-class Prediction(NamedTuple):
-    """The averaged model's answer for one (state, action[, history])."""
+class C45Nodes(NamedTuple):
+    """C4.5 trees' nodes, stacked (each tree's block in preorder, children as global
+    indices): node i is a leaf when ``leaf[i] >= 0``, with outcomes
+    ``leaf_values/leaf_probs[leaf_start[leaf[i]]:leaf_start[leaf[i] + 1]]``; otherwise it
+    tests input ``feature[i]`` (``kind`` 0: ``x > threshold``, 1: ``x == threshold``) and
+    goes ``true[i]`` if the test passes, else ``false[i]``."""
 
-    values: list[np.ndarray]  # per feature: possible next values (sorted)
-    probs: list[np.ndarray]  # per feature: their probabilities
-    reward: float  # expected reward
-    term_prob: float  # probability the step ends the task
-    disagreement: float  # trees' disagreement summed over all outputs (0 when they agree)
-    confidence: float  # 1 - disagreement averaged over features, reward, termination
+    feature: np.ndarray  # (nodes,) int32
+    kind: np.ndarray  # (nodes,) int8
+    threshold: np.ndarray  # (nodes,) float64
+    true: np.ndarray  # (nodes,) int32
+    false: np.ndarray  # (nodes,) int32
+    leaf: np.ndarray  # (nodes,) int32, -1 at an internal node
+    leaf_start: np.ndarray  # (leaves + 1,) int64
+    leaf_values: np.ndarray  # (outcomes,) float64
+    leaf_probs: np.ndarray  # (outcomes,) float64
+
+
+class M5Nodes(NamedTuple):
+    """M5 model trees' nodes, stacked (each tree's block in preorder, children as global
+    indices); ``m`` nodes, ``d`` inputs. Node i tests ``x[feature[i]] <= threshold[i]``
+    (true: ``left[i]``, else ``right[i]``), ``feature`` -1 at a leaf (children -1);
+    ``coef[i]`` is every node's linear model ``coef[i, :d] . x + coef[i, d]`` (the leaf's
+    for prediction, the others' for smoothing) and ``count[i]`` its training rows (the n
+    of smoothing)."""
+
+    feature: np.ndarray  # (m,) int32
+    threshold: np.ndarray  # (m,) float64
+    left: np.ndarray  # (m,) int32
+    right: np.ndarray  # (m,) int32
+    coef: np.ndarray  # (m, d + 1) float64
+    count: np.ndarray  # (m,) int64
+
+    @classmethod
+    def empty(cls, n_inputs: int) -> M5Nodes:
+        return cls(np.empty(0, np.int32), np.empty(0), np.empty(0, np.int32),
+                   np.empty(0, np.int32), np.empty((0, n_inputs + 1)), np.empty(0, np.int64))
+
+    def problem(self, n_inputs: int | None = None, roots: np.ndarray | None = None,
+                prefix: str = "") -> str | None:
+        """What is wrong with these nodes (None: fine), each array named ``prefix`` + its
+        field; ``roots`` the trees' root nodes (-1: an empty tree)."""
+        feature, left, right = self.feature, self.left, self.right
+        m = feature.size
+        for name in ("threshold", "left", "right", "count"):
+            if getattr(self, name).shape != (m,):
+                return f"{prefix}{name} must have shape ({m},) like {prefix}feature"
+        if self.coef.ndim != 2 or self.coef.shape[0] != m or self.coef.shape[1] < 2:
+            return f"{prefix}coef must have shape ({m}, d + 1) with d >= 1"
+        d = self.coef.shape[1] - 1
+        if n_inputs is not None and d != n_inputs:
+            return f"{prefix}coef has {d} inputs, expected {n_inputs}"
+        if not (np.all(np.isfinite(self.coef)) and np.all(np.isfinite(self.threshold))):
+            return f"{prefix}coef and {prefix}threshold must be finite"
+        if np.any(self.count < 0):
+            return f"{prefix}count must be >= 0"
+        if np.any(feature < -1) or np.any(feature >= d):
+            return f"{prefix}feature out of range -1..{d - 1} (-1: a leaf)"
+        internal = feature >= 0
+        idx = np.arange(m)
+        if np.any(internal & ((left <= idx) | (right <= idx) | (left >= m) | (right >= m))):
+            return "an M5 node's children must come after it (preorder) and exist"
+        if np.any(~internal & ((left != -1) | (right != -1))):
+            return "an M5 leaf's children must be -1"
+        if roots is not None and np.any((roots < -1) | (roots >= m)):
+            return f"{prefix}root out of range"
+        return None
+
+
+class M5Trees(NamedTuple):
+    """One output's M5 trees: ``tree_root[t]`` (int32) is tree t's root node in ``nodes``
+    (-1: the tree has no data yet) and ``smooth_k`` M5's smoothing k (0: none). A single
+    tree is the one-tree case."""
+
+    tree_root: np.ndarray
+    nodes: M5Nodes
+    smooth_k: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"tree_root": self.tree_root, **self.nodes._asdict(),
+                "smooth_k": float(self.smooth_k)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], n_inputs: int | None = None) -> M5Trees:
+        """Build from :meth:`to_dict` output, checking everything; ValueError on bad data."""
+        if not isinstance(d, dict):
+            raise ValueError(f"M5 trees must be a dict, got {type(d).__name__}")
+        missing = [k for k in ("tree_root", *M5Nodes._fields, "smooth_k") if k not in d]
+        if missing:
+            raise ValueError(f"M5 trees lack {missing}")
+        roots = checked_array("tree_root", d["tree_root"], np.int32, 1)
+        if roots.size < 1:
+            raise ValueError("tree_root needs at least one tree")
+        nodes = M5Nodes(**{k: checked_array(k, d[k], dt, nd) for k, (dt, nd) in _M5_NODES.items()})
+        k = d["smooth_k"]
+        if isinstance(k, bool) or not isinstance(k, int | float | np.integer | np.floating) \
+                or not np.isfinite(k) or k < 0:
+            raise ValueError("smooth_k must be a finite number >= 0")
+        problem = nodes.problem(n_inputs, roots)
+        if problem is not None:
+            raise ValueError(f"invalid M5 trees: {problem}")
+        return cls(roots, nodes, float(k))
+
+
+_M5_NODES: dict[str, tuple[Any, int]] = {
+    "feature": (np.int32, 1),
+    "threshold": (np.float64, 1),
+    "left": (np.int32, 1),
+    "right": (np.int32, 1),
+    "coef": (np.float64, 2),
+    "count": (np.int64, 1),
+}
+
+
+class ForestArrays(NamedTuple):
+    """What the jitted inference reads of a snapshot (:meth:`ForestSnapshot.arrays`), by
+    name: the sizes, every output's trees and how its outcomes merge."""
+
+    dim: int
+    num_actions: int
+    history: int
+    relative: bool
+    episodic: bool
+    max_outcomes: int  # the most outcomes one output's distribution can have
+    output_kind: np.ndarray  # (outputs,) KIND_C45 or KIND_M5
+    output_tol: np.ndarray  # (outputs,) C4.5 outcomes closer than this merge
+    c45_root: np.ndarray  # (outputs, n_trees) int32, -1: empty or not C4.5
+    c45: C45Nodes
+    m5_root: np.ndarray  # (outputs, n_trees) int32, -1: empty or not M5
+    m5: M5Nodes
+    m5_smooth_k: np.ndarray  # (outputs,)
+    m5_range: np.ndarray  # (outputs,) an M5 output's disagreement is its std over this
+    joint_output: int  # the joint effects' output, -1: per-feature outputs
+    joint_vectors: np.ndarray  # (outcomes, dim): each joint outcome's change vector
 
 
 @dataclass(frozen=True)
@@ -186,33 +311,26 @@ class ForestSnapshot:
     def max_leaf_size(self) -> int:
         return int(np.diff(self.leaf_start).max()) if self.leaf_start.size > 1 else 1
 
-    def arrays(self) -> tuple:
-        """The arrays the jitted inference takes, in its argument order."""
-        return (
-            self.tree_root,
-            self.node_feature,
-            self.node_kind,
-            self.node_threshold,
-            self.node_true,
-            self.node_false,
-            self.node_leaf,
-            self.leaf_start,
-            self.leaf_values,
-            self.leaf_probs,
-            self.output_tol,
-            self.output_kind,
-            self.m5_root,
-            self.m5_feature,
-            self.m5_threshold,
-            self.m5_left,
-            self.m5_right,
-            self.m5_coef,
-            self.m5_count,
-            self.m5_smooth_k,
-            self.m5_range,
-            self.joint_vectors,
-            np.array([self.joint_output], dtype=np.int64),
+    def arrays(self) -> ForestArrays:
+        """The snapshot as the jitted inference reads it."""
+        return ForestArrays(
+            dim=self.dim, num_actions=self.num_actions, history=self.history,
+            relative=bool(self.relative), episodic=bool(self.episodic),
+            max_outcomes=self.n_trees * self.max_leaf_size,
+            output_kind=self.output_kind, output_tol=self.output_tol,
+            c45_root=self.tree_root,
+            c45=C45Nodes(self.node_feature, self.node_kind, self.node_threshold,
+                         self.node_true, self.node_false, self.node_leaf, self.leaf_start,
+                         self.leaf_values, self.leaf_probs),
+            m5_root=self.m5_root, m5=self.m5_nodes, m5_smooth_k=self.m5_smooth_k,
+            m5_range=self.m5_range, joint_output=self.joint_output,
+            joint_vectors=self.joint_vectors,
         )
+
+    @property
+    def m5_nodes(self) -> M5Nodes:
+        return M5Nodes(self.m5_feature, self.m5_threshold, self.m5_left, self.m5_right,
+                       self.m5_coef, self.m5_count)
 
     # -- serialisation --------------------------------------------------------------------
 
@@ -328,7 +446,7 @@ class ForestSnapshot:
             return "visit_terms must be between 0 and the row's visit count"
         return self._m5_problem()
 
-    def _m5_problem(self) -> str | None:  # noqa: C901
+    def _m5_problem(self) -> str | None:
         n_out = self.n_outputs
         kind = self.output_kind
         if kind.shape != (n_out,) or np.any((kind != KIND_C45) & (kind != KIND_M5)):
@@ -341,27 +459,9 @@ class ForestSnapshot:
                 return f"{k} must be ({n_out},) finite"
         if np.any(self.m5_smooth_k < 0) or np.any(self.m5_range <= 0):
             return "m5_smooth_k must be >= 0 and m5_range > 0"
-        m = self.m5_feature.size
-        for k in ("m5_threshold", "m5_left", "m5_right", "m5_count"):
-            if getattr(self, k).shape != (m,):
-                return f"{k} must have shape ({m},) like m5_feature"
-        if self.m5_coef.shape != (m, self.n_inputs + 1):
-            return f"m5_coef must have shape ({m}, {self.n_inputs + 1})"
-        if not (np.all(np.isfinite(self.m5_coef)) and np.all(np.isfinite(self.m5_threshold))):
-            return "m5_coef and m5_threshold must be finite"
-        if np.any(self.m5_count < 0):
-            return "m5_count must be >= 0"
-        feat, lft, rgt = self.m5_feature, self.m5_left, self.m5_right
-        internal = feat >= 0
-        idx = np.arange(m)
-        if np.any(feat < -1) or np.any(feat >= self.n_inputs):
-            return f"m5_feature out of range -1..{self.n_inputs - 1}"
-        if np.any(internal & ((lft <= idx) | (rgt <= idx) | (lft >= m) | (rgt >= m))):
-            return "an M5 node's children must come after it (preorder) and exist"
-        if np.any(~internal & ((lft != -1) | (rgt != -1))):
-            return "an M5 leaf's children must be -1"
-        if np.any((self.m5_root < -1) | (self.m5_root >= m)):
-            return "m5_root out of range"
+        problem = self.m5_nodes.problem(self.n_inputs, self.m5_root, prefix="m5_")
+        if problem is not None:
+            return problem
         is_m5 = kind == KIND_M5
         if np.any(self.tree_root[is_m5] >= 0):
             return "an M5 output must have no C4.5 trees (tree_root -1)"
@@ -394,79 +494,10 @@ class ForestSnapshot:
                            "joint_vectors"
         return None
 
-    # -- inference (Python entry points over the jitted core) ------------------------------
-
-    def encode(self, state: Any, action: int, history: Any = ()) -> np.ndarray:
-        return encode_input(
-            np.asarray(state, dtype=np.float64), int(action),
-            np.asarray(history, dtype=np.int64), self.num_actions, self.history,
-        )
-
-    def predict(self, state: Any, action: int, history: Any = ()) -> Prediction:
-        s = np.asarray(state, dtype=np.float64)
-        x = self.encode(s, action, history)
-        arrs = self.arrays()
-        cap = self.n_trees * self.max_leaf_size
-        buf_v = np.empty(cap)
-        buf_p = np.empty(cap)
-        values, probs = [], []
-        dis_sum = 0.0
-        if self.joint:
-            k, dis = output_distribution(arrs, self.joint_output, x, buf_v, buf_p)
-            # The same disagreement for each feature, so sums and means keep their scale.
-            dis_sum += dis * self.dim
-            rows = self.joint_vectors[buf_v[:k].astype(np.int64)]
-            for f in range(self.dim):
-                if k == 0:
-                    values.append(np.array([s[f]]))
-                    probs.append(np.array([1.0]))
-                    continue
-                v = rows[:, f] + (s[f] if self.relative else 0.0)
-                uniq, inv = np.unique(v, return_inverse=True)
-                values.append(uniq)
-                probs.append(np.bincount(inv, weights=buf_p[:k], minlength=uniq.size))
-        for f in range(self.dim if self.joint else 0, self.dim):  # per-feature outputs
-            k, dis = output_distribution(arrs, f, x, buf_v, buf_p)
-            dis_sum += dis
-            if k == 0:  # no data: the feature stays put
-                values.append(np.array([s[f]]))
-                probs.append(np.array([1.0]))
-                continue
-            v = buf_v[:k] + (s[f] if self.relative else 0.0)
-            values.append(v.copy())
-            probs.append(buf_p[:k].copy())
-        k, dis = output_distribution(arrs, self.dim, x, buf_v, buf_p)
-        dis_sum += dis
-        reward = float(buf_v[:k] @ buf_p[:k]) if k else NO_DATA_REWARD
-        term, dis_t = 0.0, 0.0
-        if self.episodic:
-            k, dis_t = output_distribution(arrs, self.dim + 1, x, buf_v, buf_p)
-            term = float(min(max(buf_v[:k] @ buf_p[:k], 0.0), 1.0)) if k else 0.0
-        dis_sum += dis_t
-        n_measures = self.dim + 1 + int(self.episodic)
-        return Prediction(values, probs, reward, term, dis_sum, 1.0 - dis_sum / n_measures)
-
-    def novelty(self, state: Any, action: int) -> float:
-        """L1 distance (each feature over its range) to the nearest real state where
-        ``action`` was taken; the largest possible distance if it never was."""
-        return float(novelty_core(np.asarray(state, dtype=np.float64), int(action),
-                                  self.visit_states, self.visit_start, self.lows, self.highs))
-
-    def sample(self, state: Any, action: int, history: Any = ()) -> tuple[np.ndarray, float, bool]:
-        """One sampled (next state, expected reward, terminal) from the averaged model
-        (numba's generator; seed it with :func:`seed_sampler`)."""
-        s = np.asarray(state, dtype=np.float64)
-        x = self.encode(s, action, history)
-        out = np.empty(self.dim)
-        cap = self.n_trees * self.max_leaf_size
-        r, term = sample_core(self.arrays(), s, x, self.dim, self.relative, self.episodic,
-                              out, np.empty(cap), np.empty(cap))
-        return out, float(r), bool(term)
-
 
 def checked_array(name: str, value: Any, dtype: Any, ndim: int) -> np.ndarray:
     """``value`` as a contiguous ``dtype`` array of ``ndim`` dimensions; ValueError if it
-    cannot be one without losing values. Every snapshot format decodes through this."""
+    cannot be one without losing values. The forest formats decode through this."""
     try:
         arr = np.asarray(value)
     except Exception as exc:  # noqa: BLE001 - any conversion failure is bad data
@@ -482,241 +513,3 @@ def checked_array(name: str, value: Any, dtype: Any, ndim: int) -> np.ndarray:
             raise ValueError(f"{name} values do not fit {np.dtype(dtype)}")
     return np.ascontiguousarray(arr, dtype=dtype)
 
-
-# -- jitted core ------------------------------------------------------------------------------
-
-
-@nb.njit(cache=True)
-def encode_input(state, action, history, num_actions, n_hist):
-    """State, action one-hot, then ``n_hist`` past actions one-hot (missing ones all-zero)."""
-    dim = state.size
-    x = np.zeros(dim + num_actions * (1 + n_hist))
-    x[:dim] = state
-    x[dim + action] = 1.0
-    for k in range(min(n_hist, history.size)):
-        h = history[k]
-        if 0 <= h < num_actions:
-            x[dim + num_actions * (1 + k) + h] = 1.0
-    return x
-
-
-@nb.njit(cache=True)
-def walk(node, x, node_feature, node_kind, node_threshold, node_true, node_false, node_leaf):
-    """Leaf index reached from ``node`` by input ``x``."""
-    while node_leaf[node] < 0:
-        v = x[node_feature[node]]
-        t = node_threshold[node]
-        ok = v > t if node_kind[node] == 0 else v == t
-        node = node_true[node] if ok else node_false[node]
-    return node_leaf[node]
-
-
-@nb.njit(cache=True)
-def _m5_tree_predict(root, feature, threshold, left, right, coef, count, smooth_k, x):
-    """Smoothed prediction of the M5 tree rooted at ``root`` (the same float operations as
-    services/learner/texplore/m5.py's ``m5_predict_at``)."""
-    node = root
-    acc = 0.0
-    w = 1.0
-    d = coef.shape[1] - 1
-    while True:
-        q = coef[node, d]
-        for j in range(d):
-            q += coef[node, j] * x[j]
-        if feature[node] < 0:
-            return acc + w * q
-        child = left[node] if x[feature[node]] <= threshold[node] else right[node]
-        if smooth_k > 0.0:
-            nc = float(count[child])
-            acc += w * (smooth_k / (nc + smooth_k)) * q
-            w = w * (nc / (nc + smooth_k))
-        node = child
-
-
-@nb.njit(cache=True)
-def m5_distribution(arrs, out, x, buf_v, buf_p):
-    """M5 output ``out``: the non-empty trees' predictions (sorted) as equally likely
-    outcomes into ``buf_v/buf_p``; returns (n, disagreement = std / range, at most 1)."""
-    tree_root = arrs[12]
-    n_trees = tree_root.shape[1]
-    m = 0
-    for t in range(n_trees):
-        r = tree_root[out, t]
-        if r >= 0:
-            buf_v[m] = _m5_tree_predict(r, arrs[13], arrs[14], arrs[15], arrs[16], arrs[17],
-                                        arrs[18], arrs[19][out], x)
-            m += 1
-    if m == 0:
-        return 0, 0.0
-    buf_v[:m] = np.sort(buf_v[:m])
-    mean = 0.0
-    for i in range(m):
-        buf_p[i] = 1.0 / m
-        mean += buf_v[i]
-    mean /= m
-    var = 0.0
-    for i in range(m):
-        var += (buf_v[i] - mean) * (buf_v[i] - mean)
-    return m, min(np.sqrt(var / m) / arrs[20][out], 1.0)
-
-
-@nb.njit(cache=True)
-def output_distribution(arrs, out, x, buf_v, buf_p):
-    """Distribution of output ``out`` (C4.5 or M5 by ``output_kind``), see
-    :func:`c45_distribution` and :func:`m5_distribution`."""
-    if arrs[11][out] == 1:
-        return m5_distribution(arrs, out, x, buf_v, buf_p)
-    return c45_distribution(arrs, out, x, buf_v, buf_p)
-
-
-@nb.njit(cache=True)
-def c45_distribution(arrs, out, x, buf_v, buf_p):
-    """Averaged distribution of output ``out`` into ``buf_v/buf_p`` (sorted values);
-    returns (number of outcomes, disagreement). 0 outcomes: every tree is empty.
-
-    Disagreement: the mean over trees of the total-variation distance between a tree's
-    distribution and the average (0 when all trees agree, at most 1).
-    """
-    tree_root, node_feature, node_kind, node_threshold = arrs[0], arrs[1], arrs[2], arrs[3]
-    node_true, node_false, node_leaf, leaf_start = arrs[4], arrs[5], arrs[6], arrs[7]
-    leaf_values, leaf_probs, output_tol = arrs[8], arrs[9], arrs[10]
-    n_trees = tree_root.shape[1]
-    leaves = np.empty(n_trees, dtype=np.int64)
-    m = 0
-    for t in range(n_trees):
-        r = tree_root[out, t]
-        if r >= 0:
-            leaves[m] = walk(r, x, node_feature, node_kind, node_threshold, node_true,
-                             node_false, node_leaf)
-            m += 1
-    if m == 0:
-        return 0, 0.0
-    # Gather, sort by value, merge values within tolerance.
-    total = 0
-    for j in range(m):
-        total += leaf_start[leaves[j] + 1] - leaf_start[leaves[j]]
-    gv = np.empty(total)
-    gp = np.empty(total)
-    gt = np.empty(total, dtype=np.int64)
-    k = 0
-    for j in range(m):
-        lf = leaves[j]
-        for q in range(leaf_start[lf], leaf_start[lf + 1]):
-            gv[k] = leaf_values[q]
-            gp[k] = leaf_probs[q]
-            gt[k] = j
-            k += 1
-    order = np.argsort(gv, kind="mergesort")
-    tol = output_tol[out]
-    per_tree = np.zeros((m, total))
-    n = 0
-    for q in range(total):
-        i = order[q]
-        if n == 0 or gv[i] - buf_v[n - 1] > tol:
-            buf_v[n] = gv[i]
-            buf_p[n] = 0.0
-            n += 1
-        buf_p[n - 1] += gp[i] / m
-        per_tree[gt[i], n - 1] += gp[i]
-    dis = 0.0
-    for j in range(m):
-        tv = 0.0
-        for q in range(n):
-            tv += abs(per_tree[j, q] - buf_p[q])
-        dis += 0.5 * tv
-    return n, dis / m
-
-
-@nb.njit(cache=True)
-def output_mean(arrs, out, x, buf_v, buf_p, empty):
-    """Expected value of output ``out`` (``empty`` when no tree has data) and the trees'
-    disagreement, as :func:`output_distribution` gives it."""
-    n, dis = output_distribution(arrs, out, x, buf_v, buf_p)
-    if n == 0:
-        return empty, dis
-    mean = 0.0
-    for q in range(n):
-        mean += buf_v[q] * buf_p[q]
-    return mean, dis
-
-
-@nb.njit(cache=True)
-def novelty_core(state, action, visit_states, visit_start, lows, highs):
-    dim = state.size
-    best = 0.0
-    for i in range(dim):
-        if highs[i] > lows[i]:
-            best += 1.0
-    a0 = visit_start[action]
-    a1 = visit_start[action + 1]
-    for q in range(a0, a1):
-        d = 0.0
-        for i in range(dim):
-            span = highs[i] - lows[i]
-            if span > 0:
-                d += abs(state[i] - visit_states[q, i]) / span
-        if d < best:
-            best = d
-    return best
-
-
-@nb.njit(cache=True)
-def visit_stats_core(key, action, visit_keys, visit_start, visit_counts, visit_rewards,
-                     visit_terms):
-    """(experiences, reward sum, termination sum) of (a state with ``key``, ``action``);
-    ``visit_keys`` holds one key per row of ``visit_states`` (the planner's ``state_key``)."""
-    n = 0
-    r = 0.0
-    t = 0.0
-    for q in range(visit_start[action], visit_start[action + 1]):
-        if visit_keys[q] == key:
-            n += visit_counts[q]
-            r += visit_rewards[q]
-            t += visit_terms[q]
-    return n, r, t
-
-
-@nb.njit(cache=True)
-def _draw(values, probs, n):
-    u = np.random.random()
-    acc = 0.0
-    for q in range(n):
-        acc += probs[q]
-        if u < acc:
-            return values[q]
-    return values[n - 1]
-
-
-@nb.njit(cache=True)
-def sample_core(arrs, state, x, dim, relative, episodic, out, buf_v, buf_p):
-    """Sample termination then each feature into ``out``; returns (expected reward, term)."""
-    reward, _ = output_mean(arrs, dim, x, buf_v, buf_p, NO_DATA_REWARD)
-    term = False
-    if episodic:
-        p, _ = output_mean(arrs, dim + 1, x, buf_v, buf_p, np.nan)
-        if not np.isnan(p):  # no data: no draw, so the generator's stream is as it was
-            term = np.random.random() < p
-    joint = arrs[22][0]
-    if joint >= 0:  # one draw of the whole change
-        n, _ = output_distribution(arrs, joint, x, buf_v, buf_p)
-        if n == 0:
-            out[:] = state
-        else:
-            row = arrs[21][int(_draw(buf_v, buf_p, n))]
-            for f in range(dim):
-                out[f] = state[f] + row[f] if relative else row[f]
-        return reward, term
-    for f in range(dim):
-        n, _ = output_distribution(arrs, f, x, buf_v, buf_p)
-        if n == 0:
-            out[f] = state[f]
-        else:
-            v = _draw(buf_v, buf_p, n)
-            out[f] = state[f] + v if relative else v
-    return reward, term
-
-
-@nb.njit(cache=True)
-def seed_sampler(seed):
-    """Seed numba's generator used by the jitted samplers and the planner."""
-    np.random.seed(seed)
