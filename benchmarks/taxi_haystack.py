@@ -1,8 +1,7 @@
 """Taxi's haystack: where a run's -10 pickups and putdowns went, and when each was found.
 
-Reads run directories: an in-process run's ``result.json`` (``python -m
-rtmba.texplore_inprocess --out DIR``) or a bus run's actor experience log (``rtmba run
---run-dir DIR``), and prints one JSON object per run, then their sum. Every illegal action in
+Reads run directories: the actor's experience log of an ``rtmba run --run-dir DIR`` (on the
+bus or ``--local``; an older directory's ``result.json`` too), and prints one JSON object per run, then their sum. Every illegal action in
 the first ``--steps`` steps falls in one class:
 
 - ``pickup_passenger_aboard``: pickup with the passenger already in the taxi;

@@ -1,4 +1,4 @@
-"""Deterministic Taxi: how many steps until TEXPLORE's episodes are optimal?
+"""Deterministic Taxi: how many steps until an agent's episodes are optimal?
 
 The figure Littman's tutorial (NIPS 2009) gives for R-Max (flat 4151 steps, factored 1839)
 is the number of steps taken before the agent's episodes become optimal. Here an episode
@@ -6,11 +6,14 @@ is optimal when its return equals the best return from its start state, found by
 breadth-first search on the true deterministic dynamics; "optimal from step N" means the
 episode that starts at step N and every later one in the run are optimal (at least
 ``--tail`` of them).
-Runs TEXPLORE in one process (budgeted, K rollouts per action) and prints one JSON
-object per seed, then a summary object.
+Each seed is one ``rtmba run --local`` (budgeted, K planning updates per action) on
+``taxi`` with ``deterministic=true``; its run directory is read back (episodes.csv and the
+actor's experience log, for each episode's start). Prints one JSON object per seed, then
+a summary object.
 
     python benchmarks/taxi_steps_to_optimal.py --seeds 1 2 3 --steps 3000 --ee
-    python benchmarks/taxi_steps_to_optimal.py --ee --planner value_iteration --exact-k 1
+    python benchmarks/taxi_steps_to_optimal.py --ee --planner value_iteration \
+        --planner-opt exact_k=1
 """
 
 from __future__ import annotations
@@ -18,13 +21,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 from collections import deque
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rtmba.texplore_inprocess import RunConfig, run  # noqa: E402
+from rtmba.cli import main as rtmba_main  # noqa: E402
+from rtmba.plots import read_run_dir  # noqa: E402
 from services.env.taxi import DELIVER_REWARD, MOVE_REWARD, Taxi  # noqa: E402
+from shared.experience_log import read_log  # noqa: E402
 
 
 def best_return(start: list[float]) -> float:
@@ -59,47 +65,65 @@ def steps_to_optimal(returns: list[float], starts: list[list[float]], lengths: l
     return int(sum(lengths[:first]))
 
 
+def episode_starts(run_dir: Path) -> list[list[float]]:
+    """Each episode's first state, from the actor's experience log."""
+    logs = sorted(run_dir.glob("state/actor-*/experiences.log"))
+    return [r["s"] for r in read_log(logs[0]) if r["step"] == 0] if logs else []
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--agent", default="texplore")
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--steps", type=int, default=3000, help="steps per run")
-    p.add_argument("--rollouts", type=int, default=100, help="K rollouts per action")
+    p.add_argument("--rollouts", type=int, default=100, help="K planning updates per action")
     p.add_argument("--tail", type=int, default=10,
                    help="optimal episodes needed at the end of a run to count")
     p.add_argument("--ee", action="store_true",
-                   help="explicit exploration (TEXPLORE-EE) instead of greedy")
-    p.add_argument("--ee-reward", type=float, default=-0.5)
+                   help="explicit exploration (exploration=ee, ee_reward=-0.5) instead of "
+                        "greedy")
     p.add_argument("--gamma", type=float, default=0.95)
-    p.add_argument("--planner", default="uct", choices=("uct", "value_iteration"),
-                   help="UCT rollouts (K per action) or value iteration on the forest")
-    p.add_argument("--exact-k", type=float, default=None,
-                   help="plan with experienced rewards and terminations, weight n / (n + k)")
-    p.add_argument("--ee-unsure", action="store_true",
-                   help="value iteration's EE also raises untried pairs the trees split on")
+    p.add_argument("--planner", default=None, help="planner instead of the agent's own")
+    p.add_argument("--planner-opt", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--learner-opt", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", type=Path, default=None,
+                   help="keep the run directories here (default: a temporary directory)")
     args = p.parse_args(argv)
     if args.steps < 1 or args.rollouts < 1 or args.tail < 1:
         p.error("--steps, --rollouts and --tail must be positive")
-    try:
-        cfg = RunConfig(steps=args.steps, rollouts=args.rollouts, gamma=args.gamma,
-                        ee_visits=1 if args.ee else 0,
-                        ee_reward=args.ee_reward if args.ee else None,
-                        ee_noop=0.5 if args.ee else 0.0, planner=args.planner,
-                        exact_k=args.exact_k, ee_unsure=args.ee_unsure)
-    except ValueError as exc:
-        p.error(str(exc))
+    flags = ["--agent", args.agent, "--steps", str(args.steps), "--rollouts",
+             str(args.rollouts), "--set", f"planner.gamma={args.gamma}", "--quiet"]
+    if args.planner:
+        flags += ["--planner", args.planner]
+    if args.ee:
+        flags += ["--planner-opt", "exploration=ee", "--planner-opt", "ee_reward=-0.5"]
+    for opt in args.planner_opt:
+        flags += ["--planner-opt", opt]
+    for opt in args.learner_opt:
+        flags += ["--learner-opt", opt]
     found = []
-    for seed in args.seeds:
-        res = run(Taxi(stochastic=False, seed=seed), cfg, seed)
-        n = steps_to_optimal(res.returns, res.starts, res.lengths, args.tail)
-        found.append(n)
-        print(json.dumps({"seed": seed, "steps_to_optimal": n, "episodes": len(res.returns),
-                          "cumulative": res.cumulative, "seconds": round(res.seconds, 1),
-                          "returns": res.returns}), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = args.out or Path(tmp)
+        for seed in args.seeds:
+            run_dir = out / f"seed{seed}"
+            code = rtmba_main(["run", "--local", "--env", "taxi", "--env-opt",
+                               "deterministic=true", "--seed", str(seed), "--run-dir",
+                               str(run_dir), *flags])
+            if code != 0:
+                return code
+            run = read_run_dir(run_dir)
+            assert run is not None
+            n = steps_to_optimal(run.rewards, episode_starts(run_dir), run.steps, args.tail)
+            found.append(n)
+            metrics = json.loads((run_dir / "metrics.json").read_text())["run"]
+            print(json.dumps({"seed": seed, "steps_to_optimal": n,
+                              "episodes": len(run.rewards), "cumulative": sum(run.rewards),
+                              "seconds": metrics["wall_s"], "returns": run.rewards}),
+                  flush=True)
     done = [n for n in found if n is not None]
     print(json.dumps({
-        "exploration": "ee" if args.ee else "greedy", "planner": args.planner,
-        "rollouts": args.rollouts if args.planner == "uct" else None,
-        "exact_k": args.exact_k, "ee_unsure": args.ee_unsure,
+        "agent": args.agent, "exploration": "ee" if args.ee else "greedy",
+        "planner": args.planner, "rollouts": args.rollouts, "options": args.planner_opt,
         "steps_to_optimal": found,
         "mean": round(sum(done) / len(done), 1) if done else None,
         "reference": {"flat_rmax": 4151, "factored_rmax": 1839},

@@ -2,7 +2,7 @@
 in episode windows, mean and 95% interval across seeds, beside the reference run of the
 same settings.
 
-Any mix of ``rtmba run`` directories, ``rtmba.texplore_inprocess --out`` directories and
+Any mix of ``rtmba run`` directories (on the bus or ``--local``) and
 experiment directories (their ``results.csv``) is read; runs are grouped by env, then by
 agent and settings (``texplore [nstates10]`` is Mountain Car on 10 bins), so a table never
 pools runs of different settings, and each row meets only the reference figures of its

@@ -1,4 +1,5 @@
-"""R-Max learns stochastic Taxi through the whole system: five processes, one router."""
+"""R-Max learns stochastic Taxi through the whole system: five processes, one router; the
+same run with ``--local`` gives the same episodes."""
 
 from __future__ import annotations
 
@@ -45,3 +46,13 @@ def test_rmax_learns_stochastic_taxi_budgeted(processes: Processes, tmp_path: Pa
     assert (run_dir / "config.toml").read_text().count("[actor]") == 1
     for name in ("router", "env", "learner", "planner", "actor"):
         assert (run_dir / "logs" / f"{name}.log").exists()
+
+    # The same run in one process gives the same episodes (budgeted: no timing in it).
+    local = tmp_path / "local"
+    proc = processes.start(
+        rtmba_cmd("run", "--local", "--env", "taxi", "--agent", "rmax", "--episodes", "100",
+                  "--rollouts", "1", "--seed", "3", "--run-dir", str(local), "--quiet"),
+        log=tmp_path / "local.log")
+    assert proc.wait(timeout=300) == 0, (tmp_path / "local.log").read_text()[-3000:]
+    assert [(r["reward"], r["steps"]) for r in read_episodes(local)] == \
+        [(r["reward"], r["steps"]) for r in read_episodes(run_dir)]

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import pytest
 
 from benchmarks.taxi_haystack import classify, load_steps, main
-from rtmba.texplore_inprocess import RunConfig, run, write_run_dir
-from services.env.registry import make_env
+from rtmba.cli import main as rtmba_main
 from services.env.taxi import PICKUP, PUTDOWN
 from shared.experience_log import ExperienceLog
 
@@ -38,13 +38,16 @@ def test_each_illegal_action_falls_in_its_class() -> None:
     assert report["all_found_by"] is None  # three landmarks of each kind still unknown
 
 
-def test_an_in_process_run_and_a_bus_log_read_alike(tmp_path) -> None:
-    env = make_env("taxi", None, 2)
-    res = run(env, RunConfig(steps=40, rollouts=5, max_depth=10), seed=2)
-    write_run_dir(tmp_path / "inproc", "taxi", {}, res, RunConfig(steps=40))
-    steps = load_steps(tmp_path / "inproc")
-    assert len(steps) == 40 and [r for *_, r in steps] == res.rewards
-    # The same steps as an actor's experience log on disk.
+def test_a_local_run_and_a_hand_written_bus_log_read_alike(tmp_path) -> None:
+    assert rtmba_main(["run", "--local", "--env", "taxi", "--agent", "texplore", "--steps",
+                       "40", "--rollouts", "5", "--planner-opt", "max_depth=10", "--seed", "2",
+                       "--run-dir", str(tmp_path / "local"), "--quiet"]) == 0
+    steps = load_steps(tmp_path / "local")
+    assert len(steps) == 40
+    with (tmp_path / "local" / "episodes.csv").open() as fh:
+        assert sum(float(row["reward"]) for row in csv.DictReader(fh)) == \
+            sum(r for *_, r in steps)
+    # The same steps as an actor's experience log written by hand.
     log = ExperienceLog(tmp_path / "bus" / "state" / "actor-0" / "experiences.log")
     for i, (s, a, r) in enumerate(steps):
         log.append({"seq": i, "episode": 0, "step": i, "s": list(s), "a": a, "r": r,
