@@ -104,7 +104,7 @@ def main() -> int:
         s = SETTINGS[env_id]
         n_episodes = args.episodes or s["episodes"]
         config = out / f"{env_id}.toml"
-        config.write_text(f"[learner]\nknown_count = {s['known_count']}\n")
+        config.write_text(f"[learner.options]\nknown_count = {s['known_count']}\n")
         run_dir = out / env_id
         cmd = ["--config", str(config), "--env", f"gym:{env_id}", *s["flags"],
                "--agent", args.agent, "--episodes", str(n_episodes),

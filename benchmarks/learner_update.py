@@ -17,13 +17,14 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from services.agents import make_learner  # noqa: E402
 from services.env.registry import make_env  # noqa: E402
-from services.learner.texplore_agent import TexploreAgent  # noqa: E402
 from shared.codec import encode  # noqa: E402
 from shared.config import LearnerConfig  # noqa: E402
 from shared.messages import ModelSnapshot  # noqa: E402
@@ -51,7 +52,7 @@ def random_transitions(n: int, seed: int) -> list[Transition]:
     return out
 
 
-def one_update(agent: TexploreAgent, t: Transition, version: int) -> tuple[float, dict]:
+def one_update(agent: Any, t: Transition, version: int) -> tuple[float, dict]:
     started = time.perf_counter()
     agent.absorb([t])
     t1 = time.perf_counter()
@@ -69,8 +70,8 @@ def one_update(agent: TexploreAgent, t: Transition, version: int) -> tuple[float
 
 def measure(at: int, updates: int, seed: int) -> dict:
     data = random_transitions(at + updates, seed)
-    agent = TexploreAgent(make_env("taxi", None, seed).spec,
-                          LearnerConfig(agent="texplore", seed=seed))
+    agent = make_learner(make_env("taxi", None, seed).spec,
+                         LearnerConfig(agent="texplore", seed=seed))
     agent.absorb(data[:at])
     agent.model.snapshot()  # warm the flat-tree cache, as a running learner has it
     totals, parts = [], []
@@ -90,7 +91,7 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=1)
     args = p.parse_args()
     # Compile the jitted code first so it is not timed.
-    warm = TexploreAgent(make_env("taxi", None, 0).spec, LearnerConfig(agent="texplore"))
+    warm = make_learner(make_env("taxi", None, 0).spec, LearnerConfig(agent="texplore"))
     for t in random_transitions(50, 0):
         one_update(warm, t, 1)
     r1 = measure(1000, args.updates, args.seed)

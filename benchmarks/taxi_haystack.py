@@ -1,8 +1,8 @@
 """Taxi's haystack: where a run's -10 pickups and putdowns went, and when each was found.
 
 Reads run directories: the actor's experience log of an ``rtmba run --run-dir DIR`` (on the
-bus or ``--local``; an older directory's ``result.json`` too), and prints one JSON object per run, then their sum. Every illegal action in
-the first ``--steps`` steps falls in one class:
+bus or ``--local``; an older directory's ``result.json`` too), and prints one JSON object per
+run, then their sum. Every illegal action in the first ``--steps`` steps falls in one class:
 
 - ``pickup_passenger_aboard``: pickup with the passenger already in the taxi;
 - ``pickup_elsewhere``: pickup away from the passenger's landmark, on a cell where pickup

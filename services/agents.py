@@ -89,8 +89,13 @@ def _belongs_elsewhere(part: type, section: str) -> dict[str, str]:
     for other, role, other_section, flag in others:
         if other is part:
             continue
-        where = (f"--{role} {other.name}" if other_section == section
-                 else f"{other_section}, {flag}")
+        if other_section != section:
+            where = f"{other_section}, {flag}"
+        elif role == "planner":
+            where = f"--planner {other.name}"
+        else:
+            where = "--agent " + " or ".join(a.name for a in AGENTS.values()
+                                             if a.learner is other)
         for key in other.Options.__dataclass_fields__:
             if key not in part.Options.__dataclass_fields__:
                 hints.setdefault(key, f"it is an option of the {other.name} {role} ({where})")

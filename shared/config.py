@@ -300,6 +300,13 @@ class Config(Section):
     learner: LearnerConfig = Field(default_factory=LearnerConfig)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
 
+    @model_validator(mode="after")
+    def _one_agent(self) -> Config:
+        # run.agent names the agent; the learner runs it unless told otherwise.
+        if "agent" not in self.learner.model_fields_set and "agent" in self.run.model_fields_set:
+            self.learner.agent = self.run.agent
+        return self
+
 
 def _unknown_key(loc: tuple[Any, ...]) -> str:
     """What to say of a key no section has: the closest valid key, or where such keys go."""

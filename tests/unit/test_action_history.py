@@ -35,13 +35,12 @@ def test_the_last_k_actions_most_recent_first_reset_each_episode() -> None:
 
 
 def test_the_uct_core_plans_and_answers_for_the_root_with_its_history() -> None:
-    from services.learner.texplore_agent import TexploreAgent
-    from services.planner.uct_core import UCTCore
+    from services.agents import make_learner, make_planner
     from shared.config import LearnerConfig, PlannerConfig
     from shared.transition import Transition
 
     env = make_env("tworooms", {"delay": "2"}, 0)
-    agent = TexploreAgent(env.spec, LearnerConfig(agent="texplore", options={"history": 2}))
+    agent = make_learner(env.spec, LearnerConfig(agent="texplore", options={"history": 2}))
     s, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     batch = []
@@ -51,7 +50,7 @@ def test_the_uct_core_plans_and_answers_for_the_root_with_its_history() -> None:
         batch.append(Transition(s, a, float(r), s2, bool(term)))
         s = env.reset()[0] if term or trunc else s2
     agent.model.add_batch(batch)
-    core = UCTCore(env.spec, PlannerConfig(algorithm="uct", options={"history": 2}), 200)
+    core = make_planner(env.spec, PlannerConfig(algorithm="uct", options={"history": 2}), 200)
     core.load_model(agent.snapshot())
     root = np.asarray(s, dtype=np.float64)
     rows = core.step(root, True, True, 0.01, history=(1, 2))

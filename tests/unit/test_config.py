@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from services.agents import make_learner
 from shared.config import ConfigError, dump, load
 
 
@@ -19,7 +20,6 @@ def test_defaults_round_trip_through_toml(tmp_path: Path) -> None:
 @pytest.mark.parametrize("text, key, words", [
     ("[actor]\nrate_hz = -1\n", "actor.rate_hz", "greater than 0"),
     ("[actor]\nratehz = 1\n", "actor.ratehz", "unknown key"),
-    ("[learner]\nagent = 'nope'\n", "learner.agent", "rmax"),
     ("[bus]\nconnect = ['127.0.0.1:7447']\n", "bus.connect", "tcp/127.0.0.1:7447"),
     ("[run]\nname = 'a/b'\n", "run.name", "letters"),
     ("[env]\nmax_steps = 'many'\n", "env.max_steps", "integer"),
@@ -57,33 +57,33 @@ def test_deploy_configs_load() -> None:
 
 
 def test_history_must_agree_between_model_and_planner(tmp_path: Path) -> None:
+    from services.agents import resolve
+    from services.env.registry import make_env
+
+    spec = make_env("tworooms", None, 0).spec
     path = tmp_path / "h.toml"
     path.write_text("[learner]\nagent = 'texplore'\noptions = { history = 2 }\n")
-    with pytest.raises(ConfigError, match="planner.options.history"):
-        load(path)
+    with pytest.raises(ValueError, match="planner.options.history"):
+        resolve(load(path), spec)
     path.write_text("[learner]\nagent = 'texplore'\noptions = { history = 2 }\n"
                     "[planner]\nalgorithm = 'uct'\noptions = { history = 2 }\n")
-    assert load(path).planner.options["history"] == 2
+    assert resolve(load(path), spec).planner_options.history == 2
 
 
 def test_the_mountain_car_example_builds_its_agent() -> None:
     from services.env.registry import make_env
-    from services.learner.texplore_agent import TexploreAgent
 
     cfg = load(Path(__file__).parents[2] / "examples" / "mountaincar-bins.toml")
     assert cfg.run.agent == "texplore"
     env = make_env(cfg.env.name, cfg.env.options, seed=1)
     assert [(f.min, f.max) for f in env.spec.features] == [(0, 10)] * 2  # zero-aligned
-    agent = TexploreAgent(env.spec, cfg.learner)
+    agent = make_learner(env.spec, cfg.learner)
     assert agent.model.leaf_shrink == 2.0
 
 
-def test_the_example_configs_load_and_their_planner_options_parse() -> None:
-    from deploy.supervisor import planner_algorithm
+def test_the_example_configs_load_and_their_agents_resolve() -> None:
+    from services.agents import resolve
     from services.env.registry import make_env
-    from services.learner.texplore_agent import TexploreAgent
-    from services.planner.cores import parse_vi_options
-    from services.planner.uct_core import parse_options
 
     examples = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.toml"))
     assert len(examples) >= 3
@@ -91,8 +91,8 @@ def test_the_example_configs_load_and_their_planner_options_parse() -> None:
         config = load(str(path))
         if config.run.agent != "texplore":
             continue
-        parse = parse_vi_options if planner_algorithm(config, "texplore") == \
-            "value_iteration" else parse_options
-        parse(config.planner.options)
         env = make_env(config.env.name, config.env.options, 0)
-        TexploreAgent(env.spec, config.learner)  # the learner's options suit the env
+        chosen = config.planner.algorithm if "algorithm" in config.planner.model_fields_set \
+            else None
+        resolve(config, env.spec, chosen)  # every option checked against its class
+        make_learner(env.spec, config.learner)  # the learner's options suit the env

@@ -182,6 +182,7 @@ def test_visit_sums_hold_each_pairs_rewards_and_terminations(model: TexploreMode
         ForestSnapshot.from_dict(_broken(d, "visit_terms", d["visit_counts"] + 1.0))
 
 
+@pytest.mark.slow
 def test_shrunk_snapshot_equals_the_shrunk_model() -> None:
     env = Taxi(seed=4)
     s, _ = env.reset()
@@ -210,9 +211,10 @@ def test_shrunk_snapshot_equals_the_shrunk_model() -> None:
 
 
 def test_leaf_shrink_must_not_be_negative() -> None:
-    from services.learner.texplore_agent import parse_options
+    from services.learner.texplore_agent import TexploreOptions
+    from shared.options import parse
 
     with pytest.raises(ValueError, match="leaf_shrink"):
         TexploreModel(Taxi(seed=1).spec, leaf_shrink=-1.0)
-    with pytest.raises(ValueError, match="learner.options.leaf_shrink"):
-        parse_options({"leaf_shrink": -0.5})
+    with pytest.raises(ValueError, match="learner.options.leaf_shrink: -0.5 must be at least"):
+        parse(TexploreOptions, {"leaf_shrink": -0.5}, "learner.options", "texplore")

@@ -7,12 +7,14 @@ import itertools
 import numpy as np
 import pytest
 
+from services.agents import make_planner
 from services.env.registry import make_env
 from services.learner.texplore import TexploreModel
-from services.planner.cores import ValueIterationCore, parse_vi_options
 from services.planner.forest_table import check_tabulable, tabulate
+from services.planner.vi_core import ValueIterationOptions
 from shared.config import PlannerConfig
 from shared.forest import inference
+from shared.options import as_table, parse
 from shared.snapshots.tabular import TabularModel
 from shared.transition import Transition
 
@@ -101,33 +103,35 @@ def test_continuous_features_and_histories_are_refused_with_the_way_out() -> Non
         check_tabulable(binned, 2)
 
 
+def _vi(raw: dict) -> ValueIterationOptions:
+    return parse(ValueIterationOptions, raw, "planner.options", "value_iteration")
+
+
 def test_value_iteration_options_are_checked() -> None:
-    assert parse_vi_options({}) == {"max_states": 20_000, "exploration": "greedy",
-                                    "ee_visits": 0, "ee_noop": 0.0, "ee_reward": None,
-                                    "exact_k": None, "ee_unsure": False}
-    ee = parse_vi_options({"exploration": "ee", "ee_reward": -1, "max_states": 50})
-    assert (ee["ee_visits"], ee["ee_noop"], ee["ee_reward"], ee["max_states"]) == (
-        1, 0.5, -1.0, 50)
-    with pytest.raises(ValueError, match="allowed: ee_noop, ee_reward"):
-        parse_vi_options({"rollouts": 3})
-    with pytest.raises(ValueError, match="max_states: 0 must be positive"):
-        parse_vi_options({"max_states": 0})
+    assert as_table(_vi({})) == {"max_states": 20_000, "exploration": "greedy",
+                                 "ee_visits": 0, "ee_noop": 0.0, "ee_unsure": False}
+    ee = _vi({"exploration": "ee", "ee_reward": -1, "max_states": 50})
+    assert (ee.ee_visits, ee.ee_noop, ee.ee_reward, ee.max_states) == (1, 0.5, -1.0, 50)
+    with pytest.raises(ValueError, match="unknown option for value_iteration"):
+        _vi({"rollouts": 3})
+    with pytest.raises(ValueError, match="max_states: 0 must be at least 1"):
+        _vi({"max_states": 0})
     with pytest.raises(ValueError, match="vanir"):
-        parse_vi_options({"exploration": "vanir"})
-    with pytest.raises(ValueError, match=r"ee_noop: 1.5 must lie in \[0, 1\]"):
-        parse_vi_options({"ee_noop": 1.5})
-    with pytest.raises(ValueError, match="is not a float"):
-        parse_vi_options({"ee_reward": "high"})
-    with pytest.raises(ValueError, match='ee_unsure: .* needs exploration = "ee"'):
-        parse_vi_options({"ee_unsure": True})
-    assert parse_vi_options({"exploration": "ee", "ee_unsure": "true"})["ee_unsure"] is True
+        _vi({"exploration": "vanir"})
+    with pytest.raises(ValueError, match=r"ee_noop: 1.5 must be at most 1"):
+        _vi({"ee_noop": 1.5})
+    with pytest.raises(ValueError, match="is not a number"):
+        _vi({"ee_reward": "high"})
+    with pytest.raises(ValueError, match='ee_unsure .* needs exploration = "ee"'):
+        _vi({"ee_unsure": True})
+    assert _vi({"exploration": "ee", "ee_unsure": "true"}).ee_unsure is True
 
 
 def test_r_max_models_refuse_the_forests_exploration_options() -> None:
     from shared.snapshots.tabular import TabularModel
 
     spec = make_env("taxi", None, 1).spec
-    core = ValueIterationCore(spec, PlannerConfig(algorithm="value_iteration",
+    core = make_planner(spec, PlannerConfig(algorithm="value_iteration",
                                                   options={"exploration": "ee"}))
     with pytest.raises(ValueError, match="R-Max"):
         core.load_model(TabularModel.empty(4, 6).to_dict())
@@ -178,7 +182,7 @@ def test_exact_k_blends_what_was_seen_and_keeps_rows_distributions(taxi) -> None
 def test_the_core_solves_the_forest_to_its_bellman_fixed_point(taxi) -> None:
     env, snap = taxi
     gamma = 0.9
-    core = ValueIterationCore(env.spec, PlannerConfig(algorithm="value_iteration", gamma=gamma,
+    core = make_planner(env.spec, PlannerConfig(algorithm="value_iteration", gamma=gamma,
                                                       tolerance=1e-6))
     core.load_model(snap.to_dict())
     root = np.array([1.0, 3.0, 2.0, 0.0])
@@ -199,6 +203,7 @@ def test_the_core_solves_the_forest_to_its_bellman_fixed_point(taxi) -> None:
     assert core.step(root, False, True, 1.0).full
 
 
+@pytest.mark.slow
 def test_value_iteration_on_a_learning_forest_delivers_every_passenger() -> None:
     """Deterministic Taxi, the forests first shown every state and action once, then
     learning online as the agent acts on value iteration's greedy action. (Bagged trees
@@ -218,7 +223,7 @@ def test_value_iteration_on_a_learning_forest_delivers_every_passenger() -> None
             s2, rew, term, _, _ = env.step(a)
             batch.append(Transition(s, a, float(rew), s2, bool(term), False))
     model.add_batch(batch)
-    core = ValueIterationCore(env.spec, PlannerConfig(algorithm="value_iteration",
+    core = make_planner(env.spec, PlannerConfig(algorithm="value_iteration",
                                                       gamma=0.99))
     core.load_model(model.snapshot().to_dict())
     rng = np.random.default_rng(1)

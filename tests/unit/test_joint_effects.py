@@ -8,13 +8,14 @@ import pytest
 
 from services.env.registry import make_env
 from services.learner.texplore import TexploreModel
-from services.learner.texplore_agent import parse_options
+from services.learner.texplore_agent import TexploreOptions
 from services.planner.forest_table import tabulate
 from services.planner.uct import UCTPlanner
 from shared.description import EnvSpec, FeatureSpec
 from shared.forest import inference
 from shared.forest.format import ForestSnapshot
 from shared.forest.inference import seed_sampler
+from shared.options import parse
 from shared.transition import Transition
 
 # Two features that always move together: action 0 adds (1, 1) half the time, action 1
@@ -136,6 +137,9 @@ def test_joint_needs_discrete_features_and_matching_checkpoints() -> None:
 
 
 def test_joint_learner_option_is_a_checked_bool() -> None:
-    assert parse_options({"joint": True}) == parse_options({"joint": "yes"}) == {"joint": True}
+    def options(raw: dict) -> TexploreOptions:
+        return parse(TexploreOptions, raw, "learner.options", "texplore")
+
+    assert options({"joint": True}) == options({"joint": "yes"}) == TexploreOptions(joint=True)
     with pytest.raises(ValueError, match="joint"):
-        parse_options({"joint": "perhaps"})
+        options({"joint": "perhaps"})

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
+from services.agents import make_learner, make_planner
 from services.env.taxi import Taxi
 from services.learner.rmax import RMaxModel
-from services.learner.texplore_agent import TexploreAgent
-from services.planner.cores import ValueIterationCore
-from services.planner.uct_core import UCTCore
 from shared.config import LearnerConfig, PlannerConfig
 from shared.transition import Transition
 
@@ -18,9 +17,9 @@ SPEC = Taxi().spec
 ROOT = np.array([2.0, 2.0, 0.0, 1.0])
 
 
-def _uct(options: dict) -> UCTCore:
-    agent = TexploreAgent(SPEC, LearnerConfig(agent="texplore"))
-    core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options=options))
+def _uct(options: dict) -> Any:
+    agent = make_learner(SPEC, LearnerConfig(agent="texplore"))
+    core = make_planner(SPEC, PlannerConfig(algorithm="uct", options=options))
     core.load_model(agent.snapshot())
     return core
 
@@ -57,7 +56,7 @@ def test_value_iteration_sends_a_root_row_only_for_a_state_it_does_not_know() ->
     s = np.array([0.0, 0.0, 0.0, 1.0])
     for a in range(6):
         model.add(Transition(s, a, -1.0, np.array([1.0, 0.0, 0.0, 1.0]), False))
-    core = ValueIterationCore(SPEC, PlannerConfig(algorithm="value_iteration"))
+    core = make_planner(SPEC, PlannerConfig(algorithm="value_iteration"))
     core.load_model(model.snapshot().to_dict())
     table = core.step(s, True, True, 0.01)
     assert table is not None and table.full
@@ -79,8 +78,8 @@ def test_value_iteration_budgeted_resends_a_known_root_after_progress() -> None:
     for a in range(6):
         model.add(Transition(s, a, -1.0, s2, False))
     for budgeted, resent in ((True, True), (False, False)):
-        core = ValueIterationCore(SPEC, PlannerConfig(algorithm="value_iteration"),
-                                  budgeted=budgeted)
+        core = make_planner(SPEC, PlannerConfig(algorithm="value_iteration"),
+                                  budget_rollouts=1 if budgeted else None)
         core.load_model(model.snapshot().to_dict())
         assert core.step(s, True, True, 0.01).full
         assert core.step(s2, True, False, 0.01) is None  # known, table current

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.planner.cores import ValueIterationCore
+from services.agents import make_planner
 from services.planner.taken_pairs import TakenPairs
 from shared.config import PlannerConfig
 from shared.messages import Observation
@@ -32,7 +32,7 @@ def test_a_pair_just_taken_stops_being_optimistic_without_a_new_model() -> None:
     env, snap = _random_taxi_model(400, seed=2)
     cfg = PlannerConfig(algorithm="value_iteration",
                         options={"exploration": "ee", "ee_reward": -0.5})
-    core = ValueIterationCore(env.spec, cfg)
+    core = make_planner(env.spec, cfg)
     core.load_model(snap.to_dict())
     root = snap.visit_states[0]
     assert core.step(root, True, True, 0.1) is not None

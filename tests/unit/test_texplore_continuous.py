@@ -156,6 +156,7 @@ def test_seed_experiences_stand_alone_in_a_model_with_history() -> None:
         assert [list(h) for h in model._raw["h"]] == [[-1, -1]] * 3  # noqa: SLF001
 
 
+@pytest.mark.slow
 def test_history_two_rooms_delay2() -> None:
     env, model = _two_rooms_delay2_model(2)
     na = env.spec.num_actions
@@ -185,49 +186,58 @@ def test_history_two_rooms_delay2() -> None:
 
 
 def test_uct_core_nstates_and_history_options() -> None:
-    from services.learner.texplore_agent import TexploreAgent
-    from services.learner.texplore_agent import parse_options as learner_options
-    from services.planner.uct_core import UCTCore, check_history, parse_options
-    from shared.config import LearnerConfig, PlannerConfig
+    from services.agents import make_learner, make_planner, resolve
+    from services.learner.texplore_agent import TexploreOptions
+    from services.planner.uct_core import UCTOptions
+    from shared.config import Config, LearnerConfig, PlannerConfig
+    from shared.options import parse
 
     car = make_env("carvel", None, 0).spec
-    core = UCTCore(car, PlannerConfig(algorithm="uct"), budget_rollouts=5)
+    core = make_planner(car, PlannerConfig(algorithm="uct"), budget_rollouts=5)
     assert core.nstates == [12, 48, 4, 10]
-    core = UCTCore(car, PlannerConfig(algorithm="uct", options={"nstates": "5,6,7,8"}), 5)
+    core = make_planner(car, PlannerConfig(algorithm="uct", options={"nstates": "5,6,7,8"}), 5)
     assert core.planner.nstates == [5, 6, 7, 8]
-    assert parse_options({"nstates": 20}) == {"nstates": 20}
+    assert parse(UCTOptions, {"nstates": 20}, "planner.options", "uct").nstates == 20
     with pytest.raises(ValueError, match="nstates"):
-        UCTCore(car, PlannerConfig(algorithm="uct", options={"nstates": [1, 2]}), 5)
-    check_history({"history": 2}, {"history": 2})
-    check_history({}, {})
-    with pytest.raises(ValueError, match="must be equal"):
-        check_history({"history": 2}, {})
+        make_planner(car, PlannerConfig(algorithm="uct", options={"nstates": [1, 2]}), 5)
     rooms = make_env("tworooms", {"delay": "2"}, 0).spec
-    agent = TexploreAgent(rooms, LearnerConfig(agent="texplore", options={"history": 2}))
-    core = UCTCore(rooms, PlannerConfig(algorithm="uct", options={"history": 0}), 5)
+
+    def config(lh: int | None, ph: int | None) -> Config:
+        return Config(learner=LearnerConfig(agent="texplore",
+                                            options={} if lh is None else {"history": lh}),
+                      planner=PlannerConfig(algorithm="uct",
+                                            options={} if ph is None else {"history": ph}))
+
+    resolve(config(2, 2), rooms)
+    resolve(config(None, None), rooms)
+    with pytest.raises(ValueError, match="must be equal"):
+        resolve(config(2, None), rooms)
+    agent = make_learner(rooms, LearnerConfig(agent="texplore", options={"history": 2}))
+    core = make_planner(rooms, PlannerConfig(algorithm="uct", options={"history": 0}), 5)
     with pytest.raises(ValueError, match="planner.options.history is 0"):
         core.load_model(agent.snapshot())
-    UCTCore(rooms, PlannerConfig(algorithm="uct", options={"history": 2}), 5).load_model(
+    make_planner(rooms, PlannerConfig(algorithm="uct", options={"history": 2}), 5).load_model(
         agent.snapshot())
-    assert learner_options({"m5": "none", "continuous_reward": "yes"}) == {
-        "m5": "none", "continuous_reward": True}
+    told = parse(TexploreOptions, {"m5": "none", "continuous_reward": "yes"},
+                 "learner.options", "texplore")
+    assert (told.m5, told.continuous_reward) == ("none", True)
     with pytest.raises(ValueError, match="m5"):
-        learner_options({"m5": "sometimes"})
+        parse(TexploreOptions, {"m5": "sometimes"}, "learner.options", "texplore")
 
 
 def test_a_real_valued_reward_in_the_description_gets_an_m5_forest() -> None:
+    from services.agents import make_learner
     from services.env.registry import make_env
     from services.env.sdk import describe
-    from services.learner.texplore_agent import TexploreAgent
     from shared.config import LearnerConfig
 
     car = make_env("carvel", None, 0).spec
     assert car.reward_continuous
-    assert TexploreAgent(car, LearnerConfig(agent="texplore")).model.continuous_reward
+    assert make_learner(car, LearnerConfig(agent="texplore")).model.continuous_reward
     told = LearnerConfig(agent="texplore", options={"continuous_reward": False})
-    assert not TexploreAgent(car, told).model.continuous_reward
+    assert not make_learner(car, told).model.continuous_reward
     taxi = make_env("taxi", None, 0).spec
-    assert not TexploreAgent(taxi, LearnerConfig(agent="texplore")).model.continuous_reward
+    assert not make_learner(taxi, LearnerConfig(agent="texplore")).model.continuous_reward
     mine = describe("mine", actions=2, features={"v": (0.0, 1.0)}, reward=(-1.0, 0.0),
                     discrete=False, reward_continuous=True)
     assert mine.reward_continuous and not describe(

@@ -387,37 +387,39 @@ def test_novelty_is_averaged_over_features_by_default() -> None:
 
 def test_an_unknown_vanir_scale_is_refused() -> None:
     from services.planner.uct import Exploration
-    from services.planner.uct_core import parse_options
+    from services.planner.uct_core import UCTOptions
+    from shared.options import parse
 
     with pytest.raises(ValueError, match="vanir_scale must be one of mean, sum"):
         Exploration(vanir_scale="max")
-    with pytest.raises(ValueError, match="planner.options.vanir_scale"):
-        parse_options({"vanir_scale": "max"})
+    with pytest.raises(ValueError, match="planner.options.vanir_scale: 'max' is not one of"):
+        parse(UCTOptions, {"vanir_scale": "max"}, "planner.options", "uct")
 
 
 def test_ee_known_and_exact_stays_reach_the_planner_from_its_options() -> None:
-    from services.planner.uct_core import UCTCore
+    from services.agents import make_planner
     from shared.config import PlannerConfig
 
     opts = {"exploration": "ee", "ee_known": "true", "exact_stays": True, "coupled": "yes"}
-    core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options=opts), budget_rollouts=5)
+    core = make_planner(SPEC, PlannerConfig(algorithm="uct", options=opts), budget_rollouts=5)
     assert core.planner.exploration.ee_known and core.planner.exact_stays
     assert core.planner.coupled
-    core = UCTCore(SPEC, PlannerConfig(algorithm="uct", options={"exploration": "ee"}), 5)
+    core = make_planner(SPEC, PlannerConfig(algorithm="uct", options={"exploration": "ee"}), 5)
     assert not core.planner.exploration.ee_known and not core.planner.exact_stays
     assert not core.planner.coupled
 
 
 def test_a_boolean_option_spelled_wrong_is_refused_not_taken_for_false() -> None:
-    from services.learner.texplore_agent import parse_options as learner_options
-    from services.planner.uct_core import parse_options
+    from services.learner.texplore_agent import TexploreOptions
+    from services.planner.uct_core import UCTOptions
+    from shared.options import parse
 
-    assert parse_options({"ee_known": "off", "exact_stays": "Yes"}) == {
-        "ee_known": False, "exact_stays": True}
-    with pytest.raises(ValueError, match="planner.options.ee_known: 'treu' is not a bool"):
-        parse_options({"ee_known": "treu"})
-    with pytest.raises(ValueError, match="learner.options.relative: 'maybe' is not a bool"):
-        learner_options({"relative": "maybe"})
+    got = parse(UCTOptions, {"ee_known": "off", "exact_stays": "Yes"}, "planner.options", "uct")
+    assert (got.ee_known, got.exact_stays) == (False, True)
+    with pytest.raises(ValueError, match="planner.options.ee_known: expected one of"):
+        parse(UCTOptions, {"ee_known": "treu"}, "planner.options", "uct")
+    with pytest.raises(ValueError, match="learner.options.relative: expected one of"):
+        parse(TexploreOptions, {"relative": "maybe"}, "learner.options", "texplore")
 
 
 DIAG = EnvSpec(name="diagonal", num_actions=1,
