@@ -25,6 +25,8 @@ from shared.options import OptionError
 
 # Flags that may go with --resume: the run's config.toml decides everything else.
 RESUME_ALLOWED = {"episodes", "timeout", "quiet", "resume", "local"}
+# A --local run is budgeted: K planning updates per action unless --rollouts says.
+LOCAL_ROLLOUTS = 100
 # Sections --set may reach (the agent's options have --learner-opt and --planner-opt).
 SETTABLE = ("run", "env", "actor", "learner", "planner")
 
@@ -71,6 +73,9 @@ def run_from_args(args: argparse.Namespace) -> int:
     except OptionError as exc:
         raise ConfigError(f"--agent: {exc}") from None
     local = bool(getattr(args, "local", False))
+    if local and args.rate is not None:
+        raise ConfigError("--local runs budgeted (--rollouts K): real time at --rate needs the "
+                          "bus; drop --local or --rate")
     run_dir = (Path(args.run_dir) if args.run_dir
                else default_run_dir(re.sub(r"[^A-Za-z0-9_.\-]", "-", env_name), agent_name,
                                     local))
@@ -90,7 +95,9 @@ def run_from_args(args: argparse.Namespace) -> int:
         "run.episodes": args.episodes, "env.episodes": args.episodes or data["run"].get(
             "episodes", base.run.episodes),
         "env.total_steps": getattr(args, "steps", None),
-        "actor.rate_hz": args.rate, "actor.rollouts": args.rollouts,
+        "actor.rate_hz": args.rate,
+        "actor.rollouts": args.rollouts or (LOCAL_ROLLOUTS if local and not data["actor"].get(
+            "rollouts") else None),
         "env.max_steps": args.max_steps, "env.mode": args.env_mode, "env.rate_hz": args.env_rate,
         "run.timeout_s": args.timeout,
     }

@@ -139,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "per agent as K,AGENT=K, e.g. 1,texplore=20")
     timing.add_argument("--rate", type=float, metavar="HZ", help="real-time mode at HZ instead")
     p.add_argument("--max-steps", type=int, metavar="N", help="per-episode step cap")
+    p.add_argument("--local", action="store_true",
+                   help="each cell in one process (rtmba run --local): no bus; budgeted runs "
+                        "give the bus's episodes")
     p.add_argument("--env-opt", type=_env_opt, action="append", default=[],
                    metavar="[ENV:]KEY=VALUE", help="env option for every env or for ENV")
     p.add_argument("--timeout", type=float, metavar="S", help="per-run timeout (rtmba run)")
@@ -255,6 +258,8 @@ class Experiment:
                 cmd += ["--rollouts", str(k)]
         if a.max_steps is not None:
             cmd += ["--max-steps", str(a.max_steps)]
+        if a.local:
+            cmd += ["--local"]
         for env, key, value in a.env_opt:
             if env is None or env == cell.env:
                 cmd += ["--env-opt", f"{key}={value}"]
@@ -492,6 +497,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--jobs must be at least 1")
     if args.retries < 0:
         parser.error("--retries must be >= 0")
+    if args.local and args.rate is not None:
+        parser.error("--local runs are budgeted (--rollouts): real time needs the bus")
+    from services.agents import agent  # the registry names every agent
+
+    for name in args.agents:
+        try:
+            agent(name)
+        except ValueError as exc:
+            parser.error(f"--agents: {exc}")
     return Experiment(args).run()
 
 
