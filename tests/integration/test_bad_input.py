@@ -9,6 +9,7 @@ from pathlib import Path
 
 import msgpack
 import numpy as np
+import pytest
 import zenoh
 
 from shared.codec import NDARRAY_EXT, encode
@@ -52,6 +53,7 @@ def _huge_array() -> bytes:
     return msgpack.packb({"state": msgpack.ExtType(NDARRAY_EXT, header)}, use_bin_type=True)
 
 
+@pytest.mark.slow
 def test_garbage_everywhere_and_a_flood(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     log = tmp_path / "supervisor.log"

@@ -9,6 +9,7 @@ import pytest
 from tests.integration.conftest import Processes, read_episodes, read_json, rtmba_cmd
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("agent", ["qlearning", "sarsa", "dyna"])
 def test_model_free_agent_runs_without_planner(processes: Processes, tmp_path: Path,
                                                agent: str) -> None:

@@ -10,6 +10,8 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import pytest
+
 from rtmba.plots import discover
 from rtmba.plots import main as plot_main
 from tests.integration.conftest import Processes
@@ -42,6 +44,7 @@ def lifetime(rewards: list[float], steps: list[int], n: int) -> float:
     return total
 
 
+@pytest.mark.slow
 def test_experiment_tiny_matrix(processes: Processes, tmp_path: Path) -> None:
     out = tmp_path / "exp"
     first = run_harness(processes, out, tmp_path / "first.log")

@@ -39,6 +39,7 @@ def env_steps(run_dir: Path) -> int:
     return sum(int(r["steps"]) for r in read_episodes(run_dir))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("victim", ["learner", "env", "router", "actor"])
 def test_kill_9_mid_run(processes: Processes, tmp_path: Path, victim: str) -> None:
     proc, run_dir, log = start_run(processes, tmp_path)
@@ -58,6 +59,7 @@ def test_kill_9_mid_run(processes: Processes, tmp_path: Path, victim: str) -> No
         assert learned == env_steps(run_dir)
 
 
+@pytest.mark.slow
 def test_learner_stalled_30_s_catches_up(processes: Processes, tmp_path: Path) -> None:
     proc, run_dir, log = start_run(processes, tmp_path, episodes=30)
     pid = service_pids(run_dir)["learner"]

@@ -73,6 +73,7 @@ def logs_tail(run_dir: Path) -> str:
     return "\n".join(f"--- {p.name}\n{p.read_text()[-1200:]}" for p in sorted(logs.iterdir()))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", sorted(GYM_CASES))
 def test_gymnasium_env_through_a_whole_run(processes: Processes, tmp_path: Path,
                                            env_id: str) -> None:
@@ -105,6 +106,7 @@ def test_gymnasium_env_through_a_whole_run(processes: Processes, tmp_path: Path,
     assert described["steps"] == steps
 
 
+@pytest.mark.slow
 def test_user_env_with_seed_file(processes: Processes, tmp_path: Path) -> None:
     run_dir, metrics, out = rtmba_run(
         processes, tmp_path, "--env", "examples.my_env:make", "--env-opt", "length=5",
@@ -131,6 +133,7 @@ def test_user_env_with_seed_file(processes: Processes, tmp_path: Path) -> None:
     assert metrics["actor"]["fallback_actions"] == 0, metrics["actor"]
 
 
+@pytest.mark.slow
 def test_free_running_env_at_another_rate(processes: Processes, tmp_path: Path) -> None:
     """The env steps at 40 Hz with the newest action; the actor acts at 10 Hz."""
     run_dir, metrics, _ = rtmba_run(
@@ -186,6 +189,7 @@ class Jumpy(Environment):
 '''
 
 
+@pytest.mark.slow
 def test_bad_descriptions_fail_at_start(processes: Processes, tmp_path: Path) -> None:
     module = tmp_path / "bad_envs.py"
     module.write_text(textwrap.dedent(BAD_ENVS))
@@ -211,6 +215,7 @@ def test_bad_descriptions_fail_at_start(processes: Processes, tmp_path: Path) ->
         assert not (run_dir / "services.json").exists()  # nothing was started
 
 
+@pytest.mark.slow
 def test_out_of_range_observation_refused_and_not_learned(processes: Processes,
                                                           tmp_path: Path) -> None:
     module = tmp_path / "bad_envs.py"
@@ -237,7 +242,8 @@ def test_out_of_range_observation_refused_and_not_learned(processes: Processes,
     assert max(max(r["s2"]) for r in checkpoint) <= 5
 
 
-@pytest.mark.parametrize("form", ["sdk", "serve", "gym"])
+@pytest.mark.parametrize("form", [pytest.param("sdk", marks=pytest.mark.slow), "serve",
+                                  pytest.param("gym", marks=pytest.mark.slow)])
 def test_env_served_on_its_own(processes: Processes, tmp_path: Path, form: str) -> None:
     """`python examples/my_env.py` (sdk.serve), `rtmba env serve TARGET` and
     `rtmba env gym ID` on a router, with rtmba's actor, learner and planner."""

@@ -6,6 +6,8 @@ import signal
 import subprocess
 from pathlib import Path
 
+import pytest
+
 from tests.integration.conftest import (
     Processes,
     child_env,
@@ -16,6 +18,7 @@ from tests.integration.conftest import (
 )
 
 
+@pytest.mark.slow
 def test_resume_continues_from_the_checkpoint(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     log = tmp_path / "first.log"

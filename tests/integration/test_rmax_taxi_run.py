@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from tests.integration.conftest import Processes, read_episodes, read_json, rtmba_cmd
 
 
@@ -13,6 +15,7 @@ def window_mean(rewards: list[float], first: int, last: int) -> float:
     return sum(chunk) / len(chunk)
 
 
+@pytest.mark.slow
 def test_rmax_learns_stochastic_taxi_budgeted(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     proc = processes.start(

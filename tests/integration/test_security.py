@@ -311,6 +311,7 @@ def set_budgeted(paths: dict[str, Path]) -> None:
     paths["brain/planner"].write_text(text.replace("[actor]\n", "[actor]\nrollouts = 1\n"))
 
 
+@pytest.mark.slow
 def test_the_authorised_run_learns_as_usual(secure: Secure, processes: Processes,
                                             tmp_path: Path) -> None:
     reference = reference_run(processes, tmp_path)

@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 from types import ModuleType
 
+import pytest
+
 from tests.integration.conftest import (
     REPO,
     Processes,
@@ -83,6 +85,7 @@ def test_doc_includes_the_example_verbatim() -> None:
     assert blocks[0] == EXAMPLE.read_text(), "docs/protocol.md is out of sync with the example"
 
 
+@pytest.mark.slow
 def test_rtmba_learns_on_a_standalone_env(processes: Processes, tmp_path: Path) -> None:
     started = time.monotonic()
     port = free_port()

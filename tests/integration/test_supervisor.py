@@ -8,6 +8,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.integration.conftest import (
     Processes,
     child_env,
@@ -38,6 +40,7 @@ def _actor_ticks(run_dir: Path) -> int:
         return 0
 
 
+@pytest.mark.slow
 def test_planner_killed_mid_run_actor_keeps_rate(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     log = tmp_path / "supervisor.log"
@@ -71,6 +74,7 @@ def test_planner_killed_mid_run_actor_keeps_rate(processes: Processes, tmp_path:
         assert not pid_alive(pid)
 
 
+@pytest.mark.slow
 def test_sigterm_stops_every_service(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     proc = processes.start(
@@ -143,6 +147,7 @@ def test_service_with_unreachable_router_fails_clearly(tmp_path: Path) -> None:
     assert time.monotonic() - started < 30
 
 
+@pytest.mark.slow
 def test_free_running_env_at_another_rate(processes: Processes, tmp_path: Path) -> None:
     """The env steps at 40 Hz with the newest action; the actor ticks at 20 Hz."""
     run_dir = tmp_path / "run"

@@ -29,6 +29,7 @@ def _run(processes: Processes, tmp_path: Path, *timing: str) -> dict:
     return metrics
 
 
+@pytest.mark.slow
 def test_texplore_budgeted(processes: Processes, tmp_path: Path) -> None:
     metrics = _run(processes, tmp_path, "--rollouts", "50")
     # Budgeted: the learner absorbed each experience before the next action.
@@ -39,6 +40,7 @@ def test_texplore_budgeted(processes: Processes, tmp_path: Path) -> None:
     assert metrics["actor"]["fallback_actions"] == 0
 
 
+@pytest.mark.slow
 def test_texplore_real_time(processes: Processes, tmp_path: Path) -> None:
     metrics = _run(processes, tmp_path, "--rate", "20")
     actor = metrics["actor"]
@@ -50,6 +52,7 @@ def test_texplore_real_time(processes: Processes, tmp_path: Path) -> None:
     assert actor["fallback_actions"] < 0.2 * actor["actions"], actor
 
 
+@pytest.mark.slow
 def test_a_bounded_planner_table_forgets_and_the_run_goes_on(processes: Processes,
                                                              tmp_path: Path) -> None:
     # Fuel World has 40,000 states; a table of 4 x (depth 200 + 1) fills within a few steps.
@@ -71,6 +74,7 @@ def test_a_bounded_planner_table_forgets_and_the_run_goes_on(processes: Processe
     assert planner["updates"] >= 50
 
 
+@pytest.mark.slow
 def test_texplore_planned_by_value_iteration_in_both_modes(processes: Processes,
                                                            tmp_path: Path) -> None:
     config = tmp_path / "vi.toml"
@@ -90,6 +94,7 @@ def test_texplore_planned_by_value_iteration_in_both_modes(processes: Processes,
             assert actor.get("budget_timeouts", 0) == 0, actor
 
 
+@pytest.mark.slow
 def test_joint_effects_through_the_whole_system(processes: Processes, tmp_path: Path) -> None:
     config = tmp_path / "joint.toml"
     config.write_text("[learner.options]\njoint = true\n")

@@ -168,6 +168,7 @@ def link_figures(dep: Deployment) -> dict[str, Any]:
     return {"shape": dep.shape, "proxy": read_json(dep.proxy_stats)}
 
 
+@pytest.mark.slow
 def test_a_delay_jitter_and_10_mbit(lab: Lab, processes: Processes, tmp_path: Path,
                                     reference: list[tuple[str, str]],
                                     record_property: Callable[[str, Any], None]) -> None:
@@ -177,6 +178,7 @@ def test_a_delay_jitter_and_10_mbit(lab: Lab, processes: Processes, tmp_path: Pa
     report(record_property, "a", {"learning": learning, "rate": rate, **link_figures(dep)})
 
 
+@pytest.mark.slow
 def test_b_one_percent_loss(lab: Lab, processes: Processes, tmp_path: Path,
                             reference: list[tuple[str, str]],
                             record_property: Callable[[str, Any], None]) -> None:
@@ -190,6 +192,7 @@ def test_b_one_percent_loss(lab: Lab, processes: Processes, tmp_path: Path,
     assert dropped > 0, "the proxy dropped nothing: the loss was not exercised"
 
 
+@pytest.mark.slow
 def test_c_link_cut_for_10_s(lab: Lab, processes: Processes, tmp_path: Path,
                              record_property: Callable[[str, Any], None]) -> None:
     dep = scenario(lab, processes, tmp_path, delay_ms=20, jitter_ms=5, loss=0.0, mbit=10)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from services.env.taxi import NORTH, Taxi
 from services.learner.texplore import TexploreModel
@@ -68,6 +69,7 @@ def _taxi_transitions(n: int, cols: tuple[int, ...], seed: int) -> list[Transiti
     return out
 
 
+@pytest.mark.slow
 def test_relative_effects_generalise_to_unseen_cells() -> None:
     model = TexploreModel(Taxi().spec, seed=0)
     model.add_batch(_taxi_transitions(1500, cols=(0, 1, 2), seed=4))
