@@ -16,6 +16,7 @@ from typing import Any
 
 from deploy.local import LocalRun
 from deploy.supervisor import Supervisor, free_port
+from rtmba.env_flags import user_env_options
 from services.agents import agent as registry_agent
 from services.agents import make_learner, resolve
 from services.env.registry import make_env
@@ -29,18 +30,6 @@ RESUME_ALLOWED = {"episodes", "timeout", "quiet", "resume", "local"}
 LOCAL_ROLLOUTS = 100
 # Sections --set may reach (the agent's options have --learner-opt and --planner-opt).
 SETTABLE = ("run", "env", "actor", "learner", "planner")
-
-
-def user_env_options(args: argparse.Namespace) -> dict[str, str]:
-    """``--env-opt`` plus the gymnasium-adapter flags, as env options."""
-    options = dict(args.env_opt)
-    for key, value in args.range:
-        options[f"range.{key}"] = value
-    if args.bins is not None:
-        options["bins"] = str(args.bins)
-    if args.decode:
-        options["decode"] = args.decode
-    return options
 
 
 def default_run_dir(env: str, agent: str, local: bool = False) -> Path:

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rtmba.env_flags import user_env_options
 from shared.config import Config, ConfigError, load
 
 
@@ -220,8 +221,6 @@ def service_config(args: argparse.Namespace) -> Config:
         o.update({"env.id": args.id, "env.name": name, "env.mode": args.mode,
                   "env.rate_hz": args.rate, "env.max_steps": args.max_steps,
                   "env.episodes": args.episodes, "env.seed": args.seed})
-        from deploy.run_config import user_env_options
-
         options = user_env_options(args)
         if options:
             o["env.options"] = options

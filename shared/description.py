@@ -23,6 +23,10 @@ class FeatureSpec(BaseModel):
     min: float
     max: float
     discrete: bool = True
+    # A continuous feature's resolution for a planner's table of states: how many equal
+    # bins its range splits into (None: the planner's default). An env that knows the
+    # scale its dynamics act on says so here, rather than every user finding it out.
+    bins: int | None = Field(default=None, ge=1, le=1_000_000)
 
     @field_validator("min", "max")
     @classmethod

@@ -69,11 +69,13 @@ class CarVelocity(Environment):
             action_names=ACTION_NAMES,
             features=(
                 FeatureSpec(name="target_vel", min=0, max=V_MAX),
-                FeatureSpec(name="vel", min=0, max=V_MAX, discrete=False),
+                # The thesis's planner bins for the car: velocity in 48, the pedals in
+                # 4 and 10.
+                FeatureSpec(name="vel", min=0, max=V_MAX, discrete=False, bins=48),
                 FeatureSpec(name="throttle_target", min=0, max=THROTTLE_TENTHS / 10,
-                            discrete=False),
+                            discrete=False, bins=4),
                 FeatureSpec(name="brake_target", min=0, max=BRAKE_TENTHS / 10,
-                            discrete=False),
+                            discrete=False, bins=10),
             ),
             reward_min=REWARD_SCALE * V_MAX,
             reward_max=0.0,

@@ -20,8 +20,8 @@ from shared.description import EnvSpec
 from shared.forest.format import ForestSnapshot
 from shared.options import option, resolved
 
-# nstates' default on the car velocity task: the thesis's car bins.
-DEFAULT_NSTATES: dict[str, list[int]] = {"carvel": [12, 48, 4, 10]}
+# Bins of a continuous feature whose description does not give its own.
+DEFAULT_BINS = 10
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class UCTOptions:
                           ge=0, le=16)
     nstates: int | tuple[int, ...] | None = option(
         None, "bins per continuous feature of the search table, one number or one per feature "
-              "(none: 10)", ge=1)
+              "(none: each feature's bins in the env's description, else 10)", ge=1)
     max_states: int | None = option(None, "the search table's bound; least recently reached "
                                           "states are dropped (none: a memory budget)", ge=1)
     exact_k: float | None = option(None, "plan with experienced rewards and terminations, "
@@ -111,7 +111,9 @@ class UCTCore:
         self.spec = spec
         self.budget = budget_rollouts
         self.history = opts.history
-        nstates = opts.nstates if opts.nstates is not None else DEFAULT_NSTATES.get(spec.name, 10)
+        # Unless told, each continuous feature in the bins its description gives.
+        nstates = opts.nstates if opts.nstates is not None else \
+            [f.bins or DEFAULT_BINS for f in spec.features]
         try:
             self.nstates = resolve_nstates(list(nstates) if isinstance(nstates, tuple)
                                            else nstates, spec.dim)

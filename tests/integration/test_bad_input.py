@@ -53,6 +53,13 @@ def _huge_array() -> bytes:
     return msgpack.packb({"state": msgpack.ExtType(NDARRAY_EXT, header)}, use_bin_type=True)
 
 
+def _ticks(run_dir: Path) -> int:
+    try:
+        return int(json.loads((run_dir / "metrics" / "actor.json").read_text()).get("ticks", 0))
+    except (OSError, ValueError):
+        return 0
+
+
 @pytest.mark.slow
 def test_garbage_everywhere_and_a_flood(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
@@ -63,7 +70,8 @@ def test_garbage_everywhere_and_a_flood(processes: Processes, tmp_path: Path) ->
                   "--timeout", "150", "--quiet"),
         log=log,
     )
-    assert wait_for(lambda: (run_dir / "metrics" / "actor.json").exists(), 60)
+    # The actor is acting, so it has subscribed: what is sent now reaches it.
+    assert wait_for(lambda: _ticks(run_dir) > 0, 60)
     config = tomllib.loads((run_dir / "config.toml").read_text())
     run = config["run"]["name"]
     root = f"rtmba/{run}"

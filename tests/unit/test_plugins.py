@@ -327,8 +327,8 @@ def test_env_command_forms(tmp_path: Path) -> None:
 
 
 def test_run_flags_reach_the_options() -> None:
-    from deploy.run_config import user_env_options
     from rtmba.cli import build_parser
+    from rtmba.env_flags import user_env_options
 
     args = build_parser().parse_args(["run", "--env", "gym:Taxi-v4", "--decode", "taxi",
                                       "--seeds", "x.jsonl", "--env-opt", "a=b"])

@@ -194,7 +194,7 @@ def test_uct_core_nstates_and_history_options() -> None:
 
     car = make_env("carvel", None, 0).spec
     core = make_planner(car, PlannerConfig(algorithm="uct"), budget_rollouts=5)
-    assert core.nstates == [12, 48, 4, 10]
+    assert core.nstates == [10, 48, 4, 10]  # the description's bins; target_vel is discrete
     core = make_planner(car, PlannerConfig(algorithm="uct", options={"nstates": "5,6,7,8"}), 5)
     assert core.planner.nstates == [5, 6, 7, 8]
     assert parse(UCTOptions, {"nstates": 20}, "planner.options", "uct").nstates == 20
