@@ -1,12 +1,14 @@
-# Two commands: `make demo` and `make test`. Both create or refresh .venv only when
-# pyproject.toml changed since the last install.
+# `make demo`, `make test` (the whole suite) and `make test-fast` (all but the tests marked
+# slow, on 2 pytest-xdist workers; FAST_JOBS=0 runs them in one process). Each creates or
+# refreshes .venv only when pyproject.toml changed since the last install.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DEMO_EPISODES ?= 40
+FAST_JOBS ?= 2
 
-.PHONY: demo test lint install clean
+.PHONY: demo test test-fast lint install clean
 
 install: $(STAMP)
 
@@ -21,6 +23,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow" -n $(FAST_JOBS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
