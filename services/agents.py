@@ -62,23 +62,22 @@ PLANNERS: dict[str, type] = {a.planner.name: a.planner for a in AGENTS.values()
 LEARNERS: dict[str, type] = {a.learner.name: a.learner for a in AGENTS.values()}
 
 
-def agent(name: str) -> Agent:
-    """The agent called ``name``; OptionError naming the closest one otherwise."""
-    if name in AGENTS:
-        return AGENTS[name]
-    near = close_match(name, AGENTS)
+def _named(table: dict[str, Any], name: str, what: str, prefix: str = "") -> Any:
+    """``table[name]``; OptionError naming the closest entry otherwise."""
+    if name in table:
+        return table[name]
+    near = close_match(name, table)
     said = f"; did you mean {near!r}?" if near else ""
-    raise OptionError(f"unknown agent {name!r}{said} (agents: {', '.join(AGENTS)}; "
-                      "see rtmba agents)")
+    raise OptionError(f"{prefix}unknown {what} {name!r}{said} ({what}s: {', '.join(table)})")
+
+
+def agent(name: str) -> Agent:
+    """The agent called ``name`` (see ``rtmba agents``)."""
+    return _named(AGENTS, name, "agent")
 
 
 def planner_class(name: str) -> type:
-    if name in PLANNERS:
-        return PLANNERS[name]
-    near = close_match(name, PLANNERS)
-    said = f"; did you mean {near!r}?" if near else ""
-    raise OptionError(f"planner.algorithm: unknown planner {name!r}{said} "
-                      f"(planners: {', '.join(PLANNERS)})")
+    return _named(PLANNERS, name, "planner", "planner.algorithm: ")
 
 
 def _belongs_elsewhere(part: type, section: str) -> dict[str, str]:
