@@ -122,8 +122,10 @@ def run_from_args(args: argparse.Namespace) -> int:
                   else None))
     config = checked(config, chosen)
     run_dir.mkdir(parents=True, exist_ok=True)
-    budget = (f"budgeted ({config.actor.rollouts} planning updates per action)"
-              if config.actor.rollouts else f"real time at {config.actor.rate_hz:g} Hz")
+    per_action = ("one solve" if config.planner.algorithm == "value_iteration"
+                  else f"{config.actor.rollouts} planning updates")
+    budget = (f"budgeted ({per_action} per action)" if config.actor.rollouts
+              else f"real time at {config.actor.rate_hz:g} Hz")
     length = (f"{config.env.total_steps} steps" if config.env.total_steps
               else f"{config.env.episodes} episodes")
     where = "in one process" if local else "on the bus"
