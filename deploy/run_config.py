@@ -122,7 +122,8 @@ def run_from_args(args: argparse.Namespace) -> int:
                   else None))
     config = checked(config, chosen)
     run_dir.mkdir(parents=True, exist_ok=True)
-    per_action = ("one solve" if config.planner.algorithm == "value_iteration"
+    per_action = ("one update" if entry.planner is None
+                  else "one solve" if config.planner.algorithm == "value_iteration"
                   else f"{config.actor.rollouts} planning updates")
     budget = (f"budgeted ({per_action} per action)" if config.actor.rollouts
               else f"real time at {config.actor.rate_hz:g} Hz")
