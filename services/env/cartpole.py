@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
 from shared.description import EnvSpec, FeatureSpec
 from shared.transition import Transition
 
@@ -72,13 +72,16 @@ def failed(state: tuple[float, float, float, float]) -> bool:
     return abs(state[0]) > X_LIMIT or abs(state[2]) > THETA_LIMIT
 
 
-class CartPole(Environment):
+def _failed_problem(values: np.ndarray) -> str | None:
+    return "that state has already failed" if failed(tuple(values)) else None
+
+
+class CartPole(BuiltinEnv):
     """Cart-Pole; see the module docstring."""
 
     def __init__(self, stochastic: bool = True, seed: int | None = None) -> None:
         self.stochastic = bool(stochastic)
-        self._rng = np.random.default_rng(seed)
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name="cartpole",
             num_actions=2,
             action_names=ACTION_NAMES,
@@ -94,32 +97,20 @@ class CartPole(Environment):
             stochastic=self.stochastic,
             episodic=True,
         )
+        super().__init__(spec, seed)
         self._state = (0.0, 0.0, 0.0, 0.0)
-        self._started = False
-        self._done = False
-
-    @property
-    def spec(self) -> EnvSpec:
-        return self._spec
 
     def _obs(self) -> np.ndarray:
         return np.array(self._state, dtype=np.float64)
 
     def set_state(self, state: Any) -> None:
         """Put the cart-pole in a non-terminal ``state`` (for tests and model checks)."""
-        values = np.asarray(state, dtype=np.float64)
-        problem = self._spec.state_problem(values)
-        if problem is None and failed(tuple(values)):
-            problem = "that state has already failed"
-        if problem is not None:
-            raise ValueError(f"invalid cartpole state {values.tolist()}: {problem}")
+        values = self._checked_state(state, problem_of=_failed_problem)
         self._state = tuple(float(v) for v in values)  # type: ignore[assignment]
-        self._started = True
-        self._done = False
+        self._begin_episode()
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         u = self._rng.uniform
         self.set_state([u(-0.5, 0.5), u(-0.5, 0.5), u(-0.0625, 0.0625), u(-0.0625, 0.0625)])
         return self._obs(), {}
@@ -137,14 +128,7 @@ class CartPole(Environment):
         return hints
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise RuntimeError("CartPole.step() called before reset()")
-        if self._done:
-            raise RuntimeError("CartPole.step() called after the episode terminated; "
-                               "call reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 2:
-            raise ValueError(f"action must be 0 or 1, got {action!r}")
+        a = self._checked_action(action)
         force = FORCE if a == 1 else -FORCE
         if self.stochastic:
             force += float(self._rng.uniform(-FORCE_NOISE, FORCE_NOISE))

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
 from shared.description import EnvSpec, FeatureSpec
 from shared.transition import Transition
 
@@ -54,16 +54,24 @@ REWARD_SCALE = -10.0
 FIXED_TASK = (7, 2)  # (target, start velocity) without random targets
 
 
-class CarVelocity(Environment):
+def _target_problem(values: np.ndarray) -> str | None:
+    """Why a state that fits the spec's ranges is still not one the car can be in."""
+    tenths = values[2:] * 10
+    if not np.allclose(np.round(tenths), tenths, atol=1e-6):
+        return "throttle and brake targets must be multiples of 0.1"
+    if values[0] != round(values[0]):
+        return "target velocity must be an integer"
+    return None
+
+
+class CarVelocity(BuiltinEnv):
     """Velocity control of the simulated car; see the module docstring."""
 
     def __init__(self, random_targets: bool = True, lag: bool = False,
                  seed: int | None = None) -> None:
         self.random_targets = bool(random_targets)
         self.lag = bool(lag)
-        self._seed = seed
-        self._rng = np.random.default_rng(seed)
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name="carvel",
             num_actions=5,
             action_names=ACTION_NAMES,
@@ -83,16 +91,12 @@ class CarVelocity(Environment):
             stochastic=self.lag,
             episodic=True,
         )
+        super().__init__(spec, seed)
         self._target = 0.0
         self._vel = 0.0
         # Targets in tenths, so 0.1 steps never drift; the pedals' true positions.
         self._throttle_t = self._brake_t = 0
         self._throttle = self._brake = self._brake_speed = 0.0
-        self._started = False
-
-    @property
-    def spec(self) -> EnvSpec:
-        return self._spec
 
     def _obs(self) -> np.ndarray:
         return np.array([self._target, self._vel, self._throttle_t / 10, self._brake_t / 10])
@@ -104,25 +108,16 @@ class CarVelocity(Environment):
 
     def set_state(self, state: Any) -> None:
         """Put the car in ``state`` with its pedals at their targets and at rest."""
-        values = np.asarray(state, dtype=np.float64)
-        problem = self._spec.state_problem(values)
-        tenths = np.round(values[2:] * 10) if problem is None else None
-        if tenths is not None and not np.allclose(tenths, values[2:] * 10, atol=1e-6):
-            problem = "throttle and brake targets must be multiples of 0.1"
-        if problem is None and values[0] != round(values[0]):
-            problem = "target velocity must be an integer"
-        if problem is not None:
-            raise ValueError(f"invalid carvel state {values.tolist()}: {problem}")
-        assert tenths is not None
+        values = self._checked_state(state, problem_of=_target_problem)
+        tenths = np.round(values[2:] * 10)
         self._target, self._vel = float(values[0]), float(values[1])
         self._throttle_t, self._brake_t = int(tenths[0]), int(tenths[1])
         self._throttle, self._brake = self._throttle_t / 10, self._brake_t / 10
         self._brake_speed = 0.0
-        self._started = True
+        self._begin_episode()
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         rng = self._rng
         if self.random_targets:
             target, vel = int(rng.integers(0, 12)), int(rng.integers(0, 12))
@@ -136,7 +131,7 @@ class CarVelocity(Environment):
         """The reference's 25 random hints: from a random velocity (0..11, real-valued)
         with either a random throttle or a random brake, one step of each action in turn,
         the pedals at rest on their targets. Drawn from the env's seed."""
-        rng = np.random.default_rng(self._seed)
+        rng = self._hint_rng()
         twin = CarVelocity(random_targets=self.random_targets, lag=self.lag)
         hints = []
         for i in range(25):
@@ -168,11 +163,7 @@ class CarVelocity(Environment):
         self._throttle = self._throttle_t / 10
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise RuntimeError("CarVelocity.step() called before reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 5:
-            raise ValueError(f"action must be an integer in 0..4, got {action!r}")
+        a = self._checked_action(action)
         reward = REWARD_SCALE * abs(self._vel - self._target)
         self._move_pedals()
         accel = (IDLE + G * self._throttle - G * self._brake - ROLLING

@@ -1,4 +1,4 @@
-"""Four Rooms (Sutton, Precup & Singh 1999), and the grid machinery Two Rooms shares.
+"""Four Rooms (Sutton, Precup & Singh 1999), and the rooms gridworld Two Rooms shares.
 
 The layout is the standard one: an 11 x 11 grid of cells split into four rooms by walls one
 cell thick, with four one-cell hallways. Row 0 is the south edge, so "north" increases the
@@ -17,19 +17,33 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
+from services.env.grid import (
+    DELTA,
+    EAST,
+    MOVE_NAMES,
+    NORTH,
+    PERPENDICULAR,
+    SOUTH,
+    WEST,
+    Cell,
+    cells_in,
+    in_bounds,
+    parse_map,
+    slip,
+)
 from shared.description import EnvSpec, FeatureSpec
 
-NORTH, SOUTH, EAST, WEST = range(4)
-ACTION_NAMES = ("north", "south", "east", "west")
-DELTA = {NORTH: (1, 0), SOUTH: (-1, 0), EAST: (0, 1), WEST: (0, -1)}
-PERPENDICULAR = {NORTH: (EAST, WEST), SOUTH: (EAST, WEST), EAST: (NORTH, SOUTH),
-                 WEST: (NORTH, SOUTH)}
+__all__ = ["ACTION_NAMES", "EAST", "FOUR_ROOMS_GOAL", "FOUR_ROOMS_MAP", "FOUR_ROOMS_START",
+           "GOAL_REWARD", "NORTH", "SLIP_PROB", "SOUTH", "STEP_REWARD", "WEST", "FourRooms",
+           "GridRooms"]
+
+ACTION_NAMES = MOVE_NAMES
 SLIP_PROB = 0.2  # total probability a move goes perpendicular (0.1 each side)
 STEP_REWARD = -1.0
 GOAL_REWARD = 0.0
 
-# Drawn north at the top; '#' is a wall cell. parse_map() flips it so row 0 is south.
+# Drawn north at the top; '#' is a wall cell (see grid.parse_map()).
 FOUR_ROOMS_MAP = (
     ".....#.....",  # row 10
     ".....#.....",
@@ -47,16 +61,7 @@ FOUR_ROOMS_GOAL = (1, 10)
 FOUR_ROOMS_START = (range(6, 11), range(0, 5))  # north-west room: rows, columns
 
 
-def parse_map(rows_north_first: tuple[str, ...]) -> np.ndarray:
-    """Boolean free-cell grid indexed [row, col] with row 0 the south edge."""
-    widths = {len(r) for r in rows_north_first}
-    if len(widths) != 1:
-        raise ValueError(f"map rows differ in width: {sorted(widths)}")
-    grid = np.array([[c != "#" for c in r] for r in reversed(rows_north_first)], dtype=bool)
-    return grid
-
-
-class GridRooms(Environment):
+class GridRooms(BuiltinEnv):
     """A gridworld of free cells and wall cells with slipping moves and one goal cell.
 
     Moves into a wall cell or off the grid leave the agent where it is (and still cost
@@ -67,8 +72,8 @@ class GridRooms(Environment):
         self,
         name: str,
         free: np.ndarray,
-        goal: tuple[int, int],
-        start_cells: list[tuple[int, int]],
+        goal: Cell,
+        start_cells: list[Cell],
         stochastic: bool = True,
         seed: int | None = None,
     ) -> None:
@@ -78,9 +83,8 @@ class GridRooms(Environment):
         if not free[goal] or not all(free[c] for c in start_cells):
             raise ValueError("goal and start cells must be free")
         self.stochastic = bool(stochastic)
-        self._rng = np.random.default_rng(seed)
         rows, cols = free.shape
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name=name,
             num_actions=4,
             action_names=ACTION_NAMES,
@@ -93,13 +97,12 @@ class GridRooms(Environment):
             stochastic=self.stochastic,
             episodic=True,
         )
+        super().__init__(spec, seed)
         self._row = self._col = 0
-        self._started = False
-        self._done = False
 
     @property
-    def spec(self) -> EnvSpec:
-        return self._spec
+    def _step_name(self) -> str:
+        return self._spec.name  # one class, several maps: errors name the map
 
     def _obs(self) -> np.ndarray:
         return np.array([self._row, self._col], dtype=np.float64)
@@ -108,53 +111,31 @@ class GridRooms(Environment):
         """Whether moving ``action`` from (row, col) hits a wall cell or the edge."""
         dr, dc = DELTA[action]
         r2, c2 = row + dr, col + dc
-        rows, cols = self.free.shape
-        return not (0 <= r2 < rows and 0 <= c2 < cols and self.free[r2, c2])
+        return not (in_bounds(r2, c2, *self.free.shape) and self.free[r2, c2])
 
     def set_state(self, state: Any) -> None:
         """Put the agent on a free cell (for tests and planners checking the true model)."""
-        values = np.asarray(state, dtype=np.float64)
-        problem = self._spec.state_problem(values)
-        if problem is None and not np.all(values == np.round(values)):
-            problem = "features must be integers"
-        if problem is None and not self.free[int(values[0]), int(values[1])]:
-            problem = "that cell is a wall"
-        if problem is not None:
-            raise ValueError(f"invalid {self._spec.name} state {values.tolist()}: {problem}")
+        def wall(values: np.ndarray) -> str | None:
+            return None if self.free[int(values[0]), int(values[1])] else "that cell is a wall"
+
+        values = self._checked_state(state, integer=True, problem_of=wall)
         self._row, self._col = int(values[0]), int(values[1])
-        self._started = True
-        self._done = False
+        self._begin_episode()
 
     def _start(self) -> None:
         self._row, self._col = self.start_cells[int(self._rng.integers(len(self.start_cells)))]
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         self._start()
-        self._started = True
-        self._done = False
+        self._begin_episode()
         return self._obs(), {}
-
-    def _check_step(self, action: int) -> int:
-        if not self._started:
-            raise RuntimeError(f"{self._spec.name}.step() called before reset()")
-        if self._done:
-            raise RuntimeError(f"{self._spec.name}.step() called after the episode "
-                               "terminated; call reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 4:
-            raise ValueError(f"action must be an integer in 0..3, got {action!r}")
-        return a
 
     def _move(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Execute one move (with slip when stochastic) and score it."""
         direction = action
         if self.stochastic:
-            u = self._rng.random()
-            if u < SLIP_PROB:
-                left, right = PERPENDICULAR[action]
-                direction = left if u < SLIP_PROB / 2 else right
+            direction = slip(self._rng, action, PERPENDICULAR[action], SLIP_PROB)
         if not self.blocked(self._row, self._col, direction):
             dr, dc = DELTA[direction]
             self._row += dr
@@ -165,11 +146,7 @@ class GridRooms(Environment):
         return self._obs(), STEP_REWARD, False, False, {}
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        return self._move(self._check_step(action))
-
-
-def cells_in(rows: range, cols: range, free: np.ndarray) -> list[tuple[int, int]]:
-    return [(r, c) for r in rows for c in cols if free[r, c]]
+        return self._move(self._checked_action(action))
 
 
 class FourRooms(GridRooms):

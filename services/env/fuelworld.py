@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
+from services.env.grid import slip
 from shared.description import EnvSpec, FeatureSpec
 from shared.transition import Transition
 
@@ -36,6 +37,8 @@ FUEL_MIN, FUEL_MAX = -1, 60
 GOAL = (11, 24)
 REFUEL = 20
 SLIP_PROB = 0.2  # total probability of a neighbouring direction (0.1 each side)
+# The two directions a slipping move can take: its clockwise and anticlockwise neighbours.
+SIDEWAYS = tuple(((d + 1) % 8, (d - 1) % 8) for d in range(8))
 OUT_OF_FUEL_REWARD = -400.0
 CARDINAL_REWARD = -1.0
 DIAGONAL_REWARD = -1.4
@@ -51,18 +54,16 @@ def station_price(row: int, col: int, highvar: bool) -> float | None:
     return None
 
 
-class FuelWorld(Environment):
+class FuelWorld(BuiltinEnv):
     """Fuel World; see the module docstring for the rules."""
 
     def __init__(self, stochastic: bool = True, highvar: bool = False,
                  seed: int | None = None) -> None:
         self.stochastic = bool(stochastic)
         self.highvar = bool(highvar)
-        self._seed = seed
-        self._rng = np.random.default_rng(seed)
         worst_price = min(station_price(r, c, self.highvar) or 0.0
                           for r in (0, ROWS - 1) for c in range(5))
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name="fuelworld",
             num_actions=8,
             action_names=ACTION_NAMES,
@@ -78,19 +79,14 @@ class FuelWorld(Environment):
             stochastic=self.stochastic,
             episodic=True,
         )
+        super().__init__(spec, seed)
         self._state = (0, 0, 0)
-        self._started = False
-        self._done = False
 
     def landmarks(self) -> dict[str, list[tuple[int, int]]]:
         """(col, row) cells worth marking on a map of visits."""
         return {"fuel station": [(c, r) for r in (0, ROWS - 1) for c in range(COLS)],
                 "goal": [(GOAL[1], GOAL[0])],
                 "start": [(c, r) for r in range(7, 13) for c in range(5)]}
-
-    @property
-    def spec(self) -> EnvSpec:
-        return self._spec
 
     def outcome(self, state: tuple[int, int, int], direction: int
                 ) -> tuple[tuple[int, int, int], float, bool]:
@@ -118,40 +114,23 @@ class FuelWorld(Environment):
 
     def set_state(self, state: Any) -> None:
         """Put the agent in ``state`` (for tests and planners checking the true model)."""
-        values = np.asarray(state, dtype=np.float64)
-        problem = self._spec.state_problem(values)
-        if problem is None and not np.all(values == np.round(values)):
-            problem = "features must be integers"
-        if problem is not None:
-            raise ValueError(f"invalid fuelworld state {values.tolist()}: {problem}")
+        values = self._checked_state(state, integer=True)
         self._state = (int(values[0]), int(values[1]), int(values[2]))
-        self._started = True
-        self._done = False
+        self._begin_episode()
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         rng = self._rng
         self._state = (int(rng.integers(7, 13)), int(rng.integers(0, 5)),
                        int(rng.integers(14, 19)))
-        self._started = True
-        self._done = False
+        self._begin_episode()
         return self._obs(), {}
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise RuntimeError("FuelWorld.step() called before reset()")
-        if self._done:
-            raise RuntimeError("FuelWorld.step() called after the episode terminated; "
-                               "call reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 8:
-            raise ValueError(f"action must be an integer in 0..7, got {action!r}")
+        a = self._checked_action(action)
         direction = a
         if self.stochastic:
-            u = self._rng.random()
-            if u < SLIP_PROB:
-                direction = (a + (1 if u < SLIP_PROB / 2 else -1)) % 8
+            direction = slip(self._rng, a, SIDEWAYS[a], SLIP_PROB)
         self._state, reward, terminal = self.outcome(self._state, direction)
         self._done = terminal
         return self._obs(), reward, terminal, False, {}
@@ -160,7 +139,7 @@ class FuelWorld(Environment):
         """Four hints, each an intended (unslipped) move: one reaching the goal, one step
         from each fuel row, and one running out of fuel. Their random parts come from the
         env's seed, so they are reproducible and leave the episode's generator alone."""
-        rng = np.random.default_rng(self._seed)
+        rng = self._hint_rng()
 
         def hint(row: int, col: int, fuel: int, direction: int) -> Transition:
             s = (row, col, fuel)

@@ -32,14 +32,14 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
+from services.env.grid import Cell, compass_deltas, perpendiculars, slip
 from shared.description import EnvSpec, FeatureSpec
 
 NORTH, EAST, WEST, SOUTH, PICKUP, PRESS = range(6)
 ACTION_NAMES = ("north", "east", "west", "south", "pickup", "press")
-DELTA = {NORTH: (1, 0), EAST: (0, 1), WEST: (0, -1), SOUTH: (-1, 0)}
-PERPENDICULAR = {NORTH: (EAST, WEST), SOUTH: (EAST, WEST), EAST: (NORTH, SOUTH),
-                 WEST: (NORTH, SOUTH)}
+DELTA = compass_deltas(north=NORTH, south=SOUTH, east=EAST, west=WEST)
+PERPENDICULAR = perpendiculars(north=NORTH, south=SOUTH, east=EAST, west=WEST)
 SLIP_PROB = 0.1
 MAX_SENSE = 10
 LEAVE_REWARD = 10.0
@@ -53,9 +53,9 @@ FEATURE_NAMES = ("row", "col", "have_key", "door_open", "room") + tuple(
 class Room:
     height: int  # rows, walls included
     width: int  # columns, walls included
-    lock: tuple[int, int]  # a border cell
-    door: tuple[int, int]  # a border cell
-    entry: tuple[int, int]  # the inside cell an arriving agent stands on
+    lock: Cell  # a border cell
+    door: Cell  # a border cell
+    entry: Cell  # the inside cell an arriving agent stands on
 
     def inside(self, row: int, col: int) -> bool:
         return 0 < row < self.height - 1 and 0 < col < self.width - 1
@@ -79,7 +79,7 @@ ROOMS: tuple[Room, ...] = (
 MAX_SIDE = max(max(r.height, r.width) for r in ROOMS)
 
 
-def sensors(row: int, col: int, obj: tuple[int, int] | None) -> list[int]:
+def sensors(row: int, col: int, obj: Cell | None) -> list[int]:
     """[N, E, W, S] light readings of an object at ``obj`` (None: unlit)."""
     if obj is None:
         return [0, 0, 0, 0]
@@ -92,15 +92,14 @@ def sensors(row: int, col: int, obj: tuple[int, int] | None) -> list[int]:
     ]
 
 
-class LightWorld(Environment):
+class LightWorld(BuiltinEnv):
     """Light World; see the module docstring."""
 
     def __init__(self, stochastic: bool = True, seed: int | None = None) -> None:
         self.stochastic = bool(stochastic)
-        self._rng = np.random.default_rng(seed)
         bounds = {"row": MAX_SIDE - 1, "col": MAX_SIDE - 1, "have_key": 1, "door_open": 1,
                   "room": len(ROOMS) - 1}
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name="lightworld",
             num_actions=6,
             action_names=ACTION_NAMES,
@@ -111,18 +110,14 @@ class LightWorld(Environment):
             stochastic=self.stochastic,
             episodic=False,
         )
+        super().__init__(spec, seed)
         self._room = 0
         self._row = self._col = 1
-        self._key = (1, 1)
+        self._key: Cell = (1, 1)
         self._have_key = self._door_open = False
-        self._started = False
 
     @property
-    def spec(self) -> EnvSpec:
-        return self._spec
-
-    @property
-    def key_cell(self) -> tuple[int, int]:
+    def key_cell(self) -> Cell:
         return self._key
 
     def _obs(self) -> np.ndarray:
@@ -139,7 +134,7 @@ class LightWorld(Environment):
         self._key = (int(self._rng.integers(1, room.height - 1)),
                      int(self._rng.integers(1, room.width - 1)))
 
-    def set_state(self, room: int, row: int, col: int, key: tuple[int, int],
+    def set_state(self, room: int, row: int, col: int, key: Cell,
                   have_key: bool = False, door_open: bool = False) -> None:
         """Place the agent and the key directly (for tests and model checks)."""
         spec_room = ROOMS[room]
@@ -150,18 +145,17 @@ class LightWorld(Environment):
             raise ValueError(f"key {key} must be on an inside cell of room {room}")
         self._room, self._row, self._col, self._key = room, row, col, key
         self._have_key, self._door_open = bool(have_key), bool(door_open)
-        self._started = True
+        self._begin_episode()
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         room = ROOMS[0]
         self._room = 0
         self._row = int(self._rng.integers(1, room.height - 1))
         self._col = int(self._rng.integers(1, room.width - 1))
         self._have_key = self._door_open = False
         self._place_key()
-        self._started = True
+        self._begin_episode()
         return self._obs(), {}
 
     def _can_enter(self, row: int, col: int) -> bool:
@@ -169,11 +163,7 @@ class LightWorld(Environment):
         return room.inside(row, col) or (row, col) in (room.lock, room.door)
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise RuntimeError("LightWorld.step() called before reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 6:
-            raise ValueError(f"action must be an integer in 0..5, got {action!r}")
+        a = self._checked_action(action)
         room = ROOMS[self._room]
         here = (self._row, self._col)
         reward = 0.0
@@ -186,10 +176,7 @@ class LightWorld(Environment):
         else:
             direction = a
             if self.stochastic:
-                u = self._rng.random()
-                if u < SLIP_PROB:
-                    left, right = PERPENDICULAR[a]
-                    direction = left if u < SLIP_PROB / 2 else right
+                direction = slip(self._rng, a, PERPENDICULAR[a], SLIP_PROB)
             if self._door_open and here == room.door and direction == room.exit_direction():
                 self._room = (self._room + 1) % len(ROOMS)
                 self._row, self._col = ROOMS[self._room].entry

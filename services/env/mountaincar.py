@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
 from shared.description import EnvSpec, FeatureSpec
 from shared.transition import Transition
 
@@ -45,7 +45,7 @@ def car_step(pos: float, vel: float, push: float) -> tuple[float, float]:
     return min(pos, POS_MAX), vel
 
 
-class MountainCar(Environment):
+class MountainCar(BuiltinEnv):
     """Mountain Car; see the module docstring."""
 
     def __init__(self, stochastic: bool = True, delay: int = 0, seed: int | None = None
@@ -54,9 +54,7 @@ class MountainCar(Environment):
             raise ValueError(f"delay must be >= 0, got {delay}")
         self.stochastic = bool(stochastic)
         self.delay = int(delay)
-        self._seed = seed
-        self._rng = np.random.default_rng(seed)
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name="mountaincar",
             num_actions=3,
             action_names=ACTION_NAMES,
@@ -71,31 +69,22 @@ class MountainCar(Environment):
             stochastic=self.stochastic or self.delay > 0,
             episodic=True,
         )
+        super().__init__(spec, seed)
         self._pos = self._vel = 0.0
         self._seen: deque[tuple[float, float]] = deque()
-        self._started = False
-        self._done = False
-
-    @property
-    def spec(self) -> EnvSpec:
-        return self._spec
 
     def set_state(self, state: Any) -> None:
         """Put the car in ``state``; with a delay the history is refilled with it."""
-        values = np.asarray(state, dtype=np.float64)
-        problem = self._spec.state_problem(values)
-        if problem is not None:
-            raise ValueError(f"invalid mountaincar state {values.tolist()}: {problem}")
+        values = self._checked_state(state)
         self._pos, self._vel = float(values[0]), float(values[1])
         self._seen = deque([(self._pos, self._vel)] * self.delay)
-        self._started = True
-        self._done = False
+        self._begin_episode()
 
     def seed_experiences(self) -> list[Transition]:
         """The reference's four hints, each a noiseless, undelayed step: a push right that
         reaches the goal from (0.58, 0.03), and one step of each action from a random state
         (drawn from the env's seed, so reproducible, and leaving the episodes alone)."""
-        rng = np.random.default_rng(self._seed)
+        rng = self._hint_rng()
 
         def hint(pos: float, vel: float, action: int) -> Transition:
             pos2, vel2 = car_step(pos, vel, float(action - 1))
@@ -109,22 +98,14 @@ class MountainCar(Environment):
         return seeds
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         pos = float(self._rng.uniform(POS_MIN, POS_MAX))
         vel = float(self._rng.uniform(VEL_MIN, VEL_MAX))
         self.set_state([pos, vel])
         return np.array([pos, vel]), {"true_state": np.array([pos, vel])}
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise RuntimeError("MountainCar.step() called before reset()")
-        if self._done:
-            raise RuntimeError("MountainCar.step() called after the episode terminated; "
-                               "call reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 3:
-            raise ValueError(f"action must be an integer in 0..2, got {action!r}")
+        a = self._checked_action(action)
         push = float(a - 1)
         if self.stochastic:
             push += float(self._rng.uniform(-NOISE, NOISE))

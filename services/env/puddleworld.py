@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
+from services.env.grid import EAST, MOVE_NAMES, NORTH, SOUTH, WEST
 from shared.description import EnvSpec, FeatureSpec
 
-NORTH, SOUTH, EAST, WEST = range(4)
-ACTION_NAMES = ("north", "south", "east", "west")
+ACTION_NAMES = MOVE_NAMES  # the grid worlds' four moves, here in continuous steps
 STEP = 0.05
 NOISE_SIGMA = 0.01
 DELTA = {NORTH: (0.0, STEP), SOUTH: (0.0, -STEP), EAST: (STEP, 0.0), WEST: (-STEP, 0.0)}
@@ -55,13 +55,16 @@ def at_goal(x: float, y: float) -> bool:
     return x + y >= GOAL_SUM
 
 
-class PuddleWorld(Environment):
+def _goal_problem(values: np.ndarray) -> str | None:
+    return "that point is in the goal" if at_goal(values[0], values[1]) else None
+
+
+class PuddleWorld(BuiltinEnv):
     """Puddle World; see the module docstring."""
 
     def __init__(self, stochastic: bool = True, seed: int | None = None) -> None:
         self.stochastic = bool(stochastic)
-        self._rng = np.random.default_rng(seed)
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name="puddleworld",
             num_actions=4,
             action_names=ACTION_NAMES,
@@ -75,32 +78,20 @@ class PuddleWorld(Environment):
             stochastic=self.stochastic,
             episodic=True,
         )
+        super().__init__(spec, seed)
         self._x = self._y = 0.0
-        self._started = False
-        self._done = False
-
-    @property
-    def spec(self) -> EnvSpec:
-        return self._spec
 
     def _obs(self) -> np.ndarray:
         return np.array([self._x, self._y])
 
     def set_state(self, state: Any) -> None:
         """Put the agent at a non-goal ``state`` (for tests and model checks)."""
-        values = np.asarray(state, dtype=np.float64)
-        problem = self._spec.state_problem(values)
-        if problem is None and at_goal(values[0], values[1]):
-            problem = "that point is in the goal"
-        if problem is not None:
-            raise ValueError(f"invalid puddleworld state {values.tolist()}: {problem}")
+        values = self._checked_state(state, problem_of=_goal_problem)
         self._x, self._y = float(values[0]), float(values[1])
-        self._started = True
-        self._done = False
+        self._begin_episode()
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         while True:  # rejection: the goal corner is 0.5% of the square
             x, y = (float(v) for v in self._rng.random(2))
             if not at_goal(x, y):
@@ -109,14 +100,7 @@ class PuddleWorld(Environment):
         return self._obs(), {}
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise RuntimeError("PuddleWorld.step() called before reset()")
-        if self._done:
-            raise RuntimeError("PuddleWorld.step() called after the episode terminated; "
-                               "call reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 4:
-            raise ValueError(f"action must be an integer in 0..3, got {action!r}")
+        a = self._checked_action(action)
         dx, dy = DELTA[a]
         if self.stochastic:
             nx, ny = self._rng.normal(0.0, NOISE_SIGMA, size=2)

@@ -12,20 +12,29 @@ from typing import Any
 
 import numpy as np
 
-from services.env.base import Environment
+from services.env.base import BuiltinEnv
+from services.env.grid import (
+    DELTA,
+    EAST,
+    MOVE_NAMES,
+    NORTH,
+    PERPENDICULAR,
+    SOUTH,
+    WEST,
+    in_bounds,
+    slip,
+)
 from shared.description import EnvSpec, FeatureSpec
 
-NORTH, SOUTH, EAST, WEST, PICKUP, PUTDOWN = range(6)
-ACTION_NAMES = ("north", "south", "east", "west", "pickup", "putdown")
+__all__ = ["ACTION_NAMES", "DELIVER_REWARD", "EAST", "FICKLE_PROB", "ILLEGAL_REWARD",
+           "IN_TAXI", "LANDMARKS", "MOVE_REWARD", "NORTH", "PICKUP", "PICKUP_REWARD",
+           "PUTDOWN", "SIZE", "SLIP_PROB", "SOUTH", "WEST", "Taxi", "blocked"]
+
+PICKUP, PUTDOWN = 4, 5  # after the four compass moves
+ACTION_NAMES = (*MOVE_NAMES, "pickup", "putdown")
 SIZE = 5
 IN_TAXI = 4
 LANDMARKS: tuple[tuple[int, int], ...] = ((4, 0), (0, 3), (4, 4), (0, 0))
-
-# (row, col) delta of each move action.
-_DELTA = {NORTH: (1, 0), SOUTH: (-1, 0), EAST: (0, 1), WEST: (0, -1)}
-# The two directions a slipping move can take instead.
-_PERPENDICULAR = {NORTH: (EAST, WEST), SOUTH: (EAST, WEST), EAST: (NORTH, SOUTH),
-                  WEST: (NORTH, SOUTH)}
 
 # Vertical walls: (row, west column of the wall). A wall between columns c|c+1 in a row
 # blocks east from c and west from c+1 in that row.
@@ -41,18 +50,17 @@ FICKLE_PROB = 0.3
 
 def blocked(row: int, col: int, action: int) -> bool:
     """Whether moving ``action`` from (row, col) hits a wall or the grid's edge."""
-    dr, dc = _DELTA[action]
-    r2, c2 = row + dr, col + dc
-    if not (0 <= r2 < SIZE and 0 <= c2 < SIZE):
+    dr, dc = DELTA[action]
+    if not in_bounds(row + dr, col + dc, SIZE, SIZE):
         return True
     if dc == 1:
         return (row, col) in _WALLS
     if dc == -1:
-        return (row, c2) in _WALLS
+        return (row, col - 1) in _WALLS
     return False
 
 
-class Taxi(Environment):
+class Taxi(BuiltinEnv):
     """Taxi with Dietterich's map.
 
     Moves (N, S, E, W) cost -1 whether or not they succeed; one that hits a wall or the
@@ -76,8 +84,7 @@ class Taxi(Environment):
         # A deterministic taxi is meant to be fully predictable, so it drops the fickle
         # passenger too unless asked for explicitly.
         self.fickle = self.stochastic if fickle is None else bool(fickle)
-        self._rng = np.random.default_rng(seed)
-        self._spec = EnvSpec(
+        spec = EnvSpec(
             name="taxi",
             num_actions=6,
             action_names=ACTION_NAMES,
@@ -92,14 +99,9 @@ class Taxi(Environment):
             stochastic=self.stochastic or self.fickle,
             episodic=True,
         )
+        super().__init__(spec, seed)
         self._row = self._col = self._pass = self._dest = 0
         self._fickle_armed = False
-        self._started = False
-        self._done = False
-
-    @property
-    def spec(self) -> EnvSpec:
-        return self._spec
 
     def _obs(self) -> np.ndarray:
         return np.array([self._row, self._col, self._pass, self._dest], dtype=np.float64)
@@ -107,20 +109,13 @@ class Taxi(Environment):
     def set_state(self, state: Any) -> None:
         """Put the taxi in ``state`` (for tests and planners checking the true model);
         the fickle rule is disarmed."""
-        values = np.asarray(state, dtype=np.float64)
-        problem = self._spec.state_problem(values)
-        if problem is None and not np.all(values == np.round(values)):
-            problem = "features must be integers"
-        if problem is not None:
-            raise ValueError(f"invalid taxi state {values.tolist()}: {problem}")
+        values = self._checked_state(state, integer=True)
         self._row, self._col, self._pass, self._dest = (int(v) for v in values)
         self._fickle_armed = False
-        self._started = True
-        self._done = False
+        self._begin_episode()
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._reseed(seed)
         rng = self._rng
         self._row = int(rng.integers(SIZE))
         self._col = int(rng.integers(SIZE))
@@ -128,19 +123,12 @@ class Taxi(Environment):
         # Destination uniform among the other three landmarks.
         self._dest = (self._pass + int(rng.integers(1, len(LANDMARKS)))) % len(LANDMARKS)
         self._fickle_armed = False
-        self._started = True
-        self._done = False
+        self._begin_episode()
         return self._obs(), {}
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise RuntimeError("Taxi.step() called before reset()")
-        if self._done:
-            raise RuntimeError("Taxi.step() called after the episode terminated; call reset()")
-        a = int(action)
-        if a != action or not 0 <= a < 6:
-            raise ValueError(f"action must be an integer in 0..5, got {action!r}")
-        if a in _DELTA:
+        a = self._checked_action(action)
+        if a in DELTA:
             return self._move(a)
         if a == PICKUP:
             if self._pass != IN_TAXI and (self._row, self._col) == LANDMARKS[self._pass]:
@@ -158,12 +146,9 @@ class Taxi(Environment):
     def _move(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         direction = action
         if self.stochastic:
-            u = self._rng.random()
-            if u < SLIP_PROB:
-                left, right = _PERPENDICULAR[action]
-                direction = left if u < SLIP_PROB / 2 else right
+            direction = slip(self._rng, action, PERPENDICULAR[action], SLIP_PROB)
         if not blocked(self._row, self._col, direction):
-            dr, dc = _DELTA[direction]
+            dr, dc = DELTA[direction]
             self._row += dr
             self._col += dc
             if self._fickle_armed:

@@ -20,17 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from services.env.fourrooms import (
-    ACTION_NAMES,
-    EAST,
-    NORTH,
-    SOUTH,
-    STEP_REWARD,
-    WEST,
-    GridRooms,
-    cells_in,
-    parse_map,
-)
+from services.env.fourrooms import ACTION_NAMES, STEP_REWARD, GridRooms
+from services.env.grid import EAST, NORTH, SOUTH, WEST, cells_in, parse_map
 from shared.transition import Transition
 
 __all__ = ["ACTION_NAMES", "DOORWAY", "EAST", "GOAL", "NORTH", "NOOP", "SOUTH", "WEST",
@@ -83,7 +74,7 @@ class TwoRooms(GridRooms):
         return hints
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = self._check_step(action)
+        a = self._checked_action(action)
         if self.delay:
             self._pending.append(a)
             a = self._pending.popleft()
