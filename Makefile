@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed-stamp
 DEMO_EPISODES ?= 40
 FAST_JOBS ?= 2
 
-.PHONY: demo test test-fast lint install clean
+.PHONY: demo test test-fast lint typecheck install clean
 
 install: $(STAMP)
 
@@ -29,6 +29,10 @@ test-fast: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+# mypy on shared/ and services/ (settings and the modules left out for now: pyproject.toml)
+typecheck: $(STAMP)
+	$(BIN)/mypy
 
 clean:
 	rm -rf $(VENV) runs

@@ -79,6 +79,6 @@ def explore(q_row: np.ndarray, rng: np.random.Generator, kind: str = "epsilon",
     if kind == "boltzmann":
         p = boltzmann_probs(q_row, tau)
         # Inverse-CDF sampling: one uniform draw, same cost as epsilon-greedy.
-        return int(min(np.searchsorted(np.cumsum(p), rng.random(), side="right"),
-                       q_row.size - 1))
+        return min(int(np.searchsorted(np.cumsum(p), rng.random(), side="right")),
+                   q_row.size - 1)
     raise ValueError(f"unknown exploration {kind!r}; expected one of {', '.join(KINDS)}")

@@ -12,6 +12,7 @@ import ctypes
 import ctypes.util
 import os
 import time
+from typing import Any
 
 _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
@@ -22,6 +23,8 @@ class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
 
+_libc: ctypes.CDLL | None
+_nanosleep: Any
 try:
     _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
     _nanosleep = _libc.clock_nanosleep

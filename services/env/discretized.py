@@ -100,7 +100,7 @@ class Discretized(Environment):
         return self._spec
 
     @property
-    def hints_enabled(self) -> bool:  # type: ignore[override]
+    def hints_enabled(self) -> bool:
         return self.inner.hints_enabled
 
     @hints_enabled.setter

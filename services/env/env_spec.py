@@ -60,6 +60,7 @@ def describe(
     :class:`DescriptionError` naming the field when something is wrong.
     """
     where = f"describe({name!r})"
+    action_names: tuple[str, ...]
     if isinstance(actions, int) and not isinstance(actions, bool):
         num_actions, action_names = actions, ()
     elif isinstance(actions, Sequence) and not isinstance(actions, str):

@@ -82,6 +82,14 @@ class DynaAgent:
     name = "dyna"
     is_model_free = False  # it learns a model ...
     publishes_policy = True  # ... but plans inside absorb: its Q goes straight to the actor
+    # The model's pair slots, (re)allocated together by _alloc: each pair's row, action and
+    # outcome count, and its reservoir of sampled outcomes.
+    _pair_row: np.ndarray
+    _pair_act: np.ndarray
+    _pair_n: np.ndarray
+    _out_s2: np.ndarray
+    _out_r: np.ndarray
+    _out_term: np.ndarray
     Options: ClassVar[type] = DynaOptions
 
     @classmethod

@@ -122,7 +122,7 @@ class TileCoder:
             h = np.broadcast_to(t, c.shape[:2]).astype(np.uint64) + np.uint64(1)
             for d in range(c.shape[2]):
                 h = h * _MIX + c[:, :, d].astype(np.uint64)
-            idx = (_splitmix(h) % np.uint64(self.num_features)).astype(np.int64)
+            idx: np.ndarray = (_splitmix(h) % np.uint64(self.num_features)).astype(np.int64)
         else:
             idx = t * self._per_tiling + c @ self._strides
         return idx[0] if single else idx

@@ -72,7 +72,8 @@ class ValueIterationCore:
         self.max_states = options.max_states
         budgeted = budget_rollouts is not None
         self._has_model = False
-        self._forest = None  # the newest forest snapshot, when the learner is texplore
+        # the newest forest snapshot, when the learner is texplore
+        self._forest: ForestSnapshot | None = None
         self.clipped = 0  # forest successors beyond max_states at the last tabulation
         # A budgeted actor acts on a row only once it is planned on the newest experience.
         self.budgeted = budgeted
@@ -146,7 +147,7 @@ class ValueIterationCore:
 
     def observe_pair(self, state: np.ndarray, action: int) -> None:
         """The agent took ``action`` in ``state`` (seen in the observations)."""
-        if self._forest is None or self.options.ee_visits <= 0:
+        if self._forest is None or not self.options.ee_visits:
             return
         s = np.asarray(state, dtype=np.float64)
         counts = self._taken.setdefault((s + 0.0).tobytes(), np.zeros(self.spec.num_actions))
@@ -202,6 +203,7 @@ class ValueIterationCore:
 
     def _tabulate(self, root: np.ndarray | None) -> None:
         snap = self._forest
+        assert snap is not None  # tabulated only once a forest arrived
         # The last table's states come first, in their order, so its values warm-start.
         parts = [self.model.states, snap.visit_states]
         if root is not None:
@@ -212,13 +214,15 @@ class ValueIterationCore:
         self.clipped = table.clipped
 
     def _explore(self) -> None:
-        raw, o = self._raw_table, self.options
+        raw, o, snap = self._raw_table, self.options, self._forest
+        assert snap is not None
         taken = np.zeros((raw.num_states, self.spec.num_actions))
         for key, counts in self._taken.items():
             row = raw.index_of(np.frombuffer(key))
             if row is not None:
                 taken[row] = counts
         ee_reward = self.spec.reward_max if o.ee_reward is None else o.ee_reward
-        self.model, self._seen = explore(raw, self._forest, o.ee_visits, ee_reward,
-                                         o.ee_noop, o.exact_k, taken=taken,
+        # ee_visits and ee_noop are resolved (never None) by the options' __post_init__.
+        self.model, self._seen = explore(raw, snap, o.ee_visits or 0, ee_reward,
+                                         o.ee_noop or 0.0, o.exact_k, taken=taken,
                                          ee_unsure=o.ee_unsure)

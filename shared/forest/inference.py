@@ -361,6 +361,7 @@ def predict(snap: ForestSnapshot, state: Any, action: int, history: Any = ()) ->
         k, dis = output_distribution(forest, snap.joint_output, x, buf_v, buf_p)
         # The same disagreement for each feature, so sums and means keep their scale.
         dis_sum += dis * dim
+        assert snap.joint_vectors is not None  # a joint snapshot carries its vectors
         rows = snap.joint_vectors[buf_v[:k].astype(np.int64)]
         for f in range(dim):
             if k == 0:
@@ -387,7 +388,7 @@ def predict(snap: ForestSnapshot, state: Any, action: int, history: Any = ()) ->
     term, dis_t = 0.0, 0.0
     if snap.episodic:
         k, dis_t = output_distribution(forest, dim + 1, x, buf_v, buf_p)
-        term = float(min(max(buf_v[:k] @ buf_p[:k], 0.0), 1.0)) if k else 0.0
+        term = min(max(float(buf_v[:k] @ buf_p[:k]), 0.0), 1.0) if k else 0.0
     dis_sum += dis_t
     n_measures = dim + 1 + int(snap.episodic)
     return Prediction(values, probs, reward, term, dis_sum, 1.0 - dis_sum / n_measures)

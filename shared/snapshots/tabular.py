@@ -93,7 +93,7 @@ class TabularModel:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         num_actions, dim = int(num_actions), int(dim)
 
-        arrays: dict[str, np.ndarray] = {}
+        arrays: dict[str, Any] = {}  # the checked arrays, by field name
         for name, (dtype, ndim) in _ARRAYS.items():
             a = d[name]
             if not isinstance(a, np.ndarray):

@@ -391,9 +391,9 @@ class C45Tree:
     # -- prediction -----------------------------------------------------------------------
 
     def leaf(self, row: np.ndarray) -> Node | None:
-        node = self.root
-        if node is None:
+        if self.root is None:
             return None
+        node: Node = self.root
         while not node.is_leaf:
             node = node.true if node.passes(row) else node.false  # type: ignore[assignment]
         return node
@@ -409,9 +409,9 @@ class C45Tree:
                        ) -> tuple[np.ndarray, np.ndarray] | None:
         """Like :meth:`predict`, with each node's distribution shrunk towards its parent's
         (see :func:`shrunk_leaf_distributions`)."""
-        node = self.root
-        if node is None:
+        if self.root is None:
             return None
+        node: Node = self.root
         p = _class_counts(y, node.idx, n_classes)
         p /= p.sum()
         while not node.is_leaf:

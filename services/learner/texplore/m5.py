@@ -432,8 +432,9 @@ class M5Tree:
             node.rows = np.append(node.rows, i)
             if node.is_leaf:
                 break
-            node = node.left if row[node.feature] <= node.threshold else node.right
-            assert node is not None
+            child = node.left if row[node.feature] <= node.threshold else node.right
+            assert child is not None
+            node = child
         self.version += 1
         leaf = path[-1]
         err = abs(yv - leaf.model(row))  # the leaf's own (unsmoothed) model, as its mae

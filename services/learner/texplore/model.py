@@ -169,7 +169,7 @@ class TexploreModel:
         self._recent: list[int] = []  # the last actions taken, most recent first
         # per action: state bytes -> [state, times the action was taken there]
         self._visits: list[dict[bytes, list[Any]]] = [{} for _ in range(self.num_actions)]
-        self._flat_cache: dict[int, tuple[Any, tuple[np.ndarray, ...], dict[int, int]]] = {}
+        self._flat_cache: dict[int, tuple[Any, C45Nodes, dict[int, int]]] = {}
         # Joint effects: each distinct change vector's row, in order of first arrival.
         self._joint_rows: dict[bytes, int] = {}
         self._joint_vectors: list[np.ndarray] = []
@@ -299,11 +299,11 @@ class TexploreModel:
             shrunk = shrunk_leaf_distributions(tree, forest.y, class_values.size,
                                                forest.leaf_shrink)
         elif cached is not None and cached[0] == tree.shape_version:
-            flat, where = cached[1], cached[2]
-            probs = flat.leaf_probs
+            flat, offsets = cached[1], cached[2]
+            leaf_probs = flat.leaf_probs
             for n in tree.dirty_leaves:
-                q0 = where[id(n)]
-                probs[q0:q0 + n.counts.size] = n.counts / n.counts.sum()
+                q0 = offsets[id(n)]
+                leaf_probs[q0:q0 + n.counts.size] = n.counts / n.counts.sum()
             tree.dirty_leaves = []
             return flat
         nodes = tree.nodes_preorder()
@@ -331,7 +331,9 @@ class TexploreModel:
                 probs.append(p)
                 starts.append(starts[-1] + classes.size)
             else:
-                feat[k], kind[k], thr[k] = n.split.feature, n.split.kind, n.split.threshold
+                split = n.split
+                assert split is not None  # an inner node
+                feat[k], kind[k], thr[k] = split.feature, split.kind, split.threshold
                 tru[k], fal[k] = pos[id(n.true)], pos[id(n.false)]
         flat = C45Nodes(feat, kind, thr, tru, fal, leaf, np.array(starts, np.int64),
                         np.concatenate(vals) if vals else np.empty(0),
