@@ -263,7 +263,7 @@ def run_service(args: argparse.Namespace) -> int:
         from services.planner.service import serve as serve_planner
 
         serve_planner(cfg.planner, cfg.actor.env_id, run, bus, run_dir, 1.0 / cfg.actor.rate_hz,
-                      cfg.actor.rollouts)
+                      cfg.actor.rollouts, cfg.actor.budget_timeout_s)
     return 0
 
 

@@ -3,8 +3,9 @@
 Real time: plans continuously from the newest root on the newest model. Budgeted: plans
 once per root, on the first model that has learned the step into that root (the model's
 ``obs_seq`` reaches the root's last transition), so the actor's K planning updates are all
-made on the model it acts with; after ``COVER_WAIT_S`` without such a model (an
-experience lost, a restarted actor) it plans on the model it has.
+made on the model it acts with; after ``cover_wait_s`` without such a model (an
+experience lost, a restarted actor; the actor's own budget timeout, by default) it plans on
+the model it has.
 """
 
 from __future__ import annotations
@@ -23,15 +24,17 @@ from shared.messages import ModelSnapshot, Observation, Policy
 from shared.service import ServiceRuntime, fetch_description
 from shared.validation import observation_check
 
-COVER_WAIT_S = 1.0
+COVER_WAIT_S = 5.0  # the actor's budget_timeout_s default
 
 
 class PlannerService:
     def __init__(self, cfg: PlannerConfig, env_id: str, run: str, bus: BusConfig,
                  run_dir: str | None, period_s: float,
-                 budget_rollouts: int | None = None) -> None:
+                 budget_rollouts: int | None = None, cover_wait_s: float = COVER_WAIT_S
+                 ) -> None:
         self.cfg = cfg
         self.budget_rollouts = budget_rollouts
+        self.cover_wait_s = cover_wait_s
         self.env_id = env_id
         self.run_name = run
         self.period_s = period_s
@@ -124,7 +127,7 @@ class PlannerService:
         if root_obs.seq == self._planned_root:
             due = covered and not self._planned_covered
         else:
-            due = covered or waited >= COVER_WAIT_S
+            due = covered or waited >= self.cover_wait_s
         if due:
             self._planned_root, self._planned_covered = root_obs.seq, covered
             if not covered:
@@ -205,8 +208,10 @@ class PlannerService:
 
 
 def serve(cfg: PlannerConfig, env_id: str, run: str, bus: BusConfig, run_dir: str | None,
-          period_s: float, budget_rollouts: int | None = None) -> None:
-    service = PlannerService(cfg, env_id, run, bus, run_dir, period_s, budget_rollouts)
+          period_s: float, budget_rollouts: int | None = None,
+          cover_wait_s: float = COVER_WAIT_S) -> None:
+    service = PlannerService(cfg, env_id, run, bus, run_dir, period_s, budget_rollouts,
+                             cover_wait_s)
     try:
         if service.start():
             service.run()
