@@ -106,7 +106,7 @@ def test_joint_effects_through_the_whole_system(processes: Processes, tmp_path: 
 @pytest.mark.parametrize("agent, env, config, said", [
     ("texplore", "mountaincar", '[planner]\nalgorithm = "value_iteration"\n', "bins=N"),
     ("texplore", "taxi", '[planner]\nalgorithm = "value_iteration"\n\n[planner.options]\n'
-     'rollouts = 5\n', "allowed: ee_noop"),
+     'rollouts = 5\n', "unknown option for value_iteration"),
     ("rmax", "taxi", '[planner.options]\nexploration = "ee"\n', "R-Max"),
     ("texplore", "mountaincar", '[learner.options]\njoint = true\n', "bins=N"),
     ("texplore", "taxi", '[learner.options]\nleaf_shrink = -1\n', "leaf_shrink"),
