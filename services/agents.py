@@ -36,8 +36,8 @@ class Agent:
 
     name: str
     summary: str
-    learner: type
-    planner: type | None
+    learner: type[Any]  # a learner class: name, Options, model_kind, the learner interface
+    planner: type[Any] | None  # a planner class: name, Options, accepts, the core interface
     exploration: str = "greedy"
     learner_options: Mapping[str, Any] = field(default_factory=dict)
     planner_options: Mapping[str, Any] = field(default_factory=dict)
@@ -57,9 +57,9 @@ AGENTS: dict[str, Agent] = {a.name: a for a in (
 )}
 
 # Every planner any agent uses, by name.
-PLANNERS: dict[str, type] = {a.planner.name: a.planner for a in AGENTS.values()
+PLANNERS: dict[str, type[Any]] = {a.planner.name: a.planner for a in AGENTS.values()
                              if a.planner is not None}
-LEARNERS: dict[str, type] = {a.learner.name: a.learner for a in AGENTS.values()}
+LEARNERS: dict[str, type[Any]] = {a.learner.name: a.learner for a in AGENTS.values()}
 
 
 def _named(table: dict[str, Any], name: str, what: str, prefix: str = "") -> Any:
@@ -76,11 +76,11 @@ def agent(name: str) -> Agent:
     return _named(AGENTS, name, "agent")
 
 
-def planner_class(name: str) -> type:
+def planner_class(name: str) -> type[Any]:
     return _named(PLANNERS, name, "planner", "planner.algorithm: ")
 
 
-def _belongs_elsewhere(part: type, section: str) -> dict[str, str]:
+def _belongs_elsewhere(part: type[Any], section: str) -> dict[str, str]:
     """Hints for keys that are options of another part: where they go instead."""
     hints: dict[str, str] = {}
     others = [(c, "learner", "learner.options", "--learner-opt") for c in LEARNERS.values()]
@@ -108,7 +108,7 @@ def learner_options(spec_agent: Agent, raw: Mapping[str, Any]) -> Any:
                  part.name, _belongs_elsewhere(part, "learner.options"))
 
 
-def planner_options(planner: type, spec_agent: Agent | None, raw: Mapping[str, Any]) -> Any:
+def planner_options(planner: type[Any], spec_agent: Agent | None, raw: Mapping[str, Any]) -> Any:
     presets = dict(spec_agent.planner_options) if spec_agent and \
         spec_agent.planner is planner else {}
     return parse(planner.Options, {**presets, **raw}, "planner.options", planner.name,
@@ -185,7 +185,7 @@ def resolve(config: Config, spec: EnvSpec, planner_chosen: str | None = None) ->
     return ResolvedAgent(entry, planner, lopts, popts)
 
 
-def _check_pair(entry: Agent, planner: type, lopts: Any, popts: Any, spec: EnvSpec) -> None:
+def _check_pair(entry: Agent, planner: type[Any], lopts: Any, popts: Any, spec: EnvSpec) -> None:
     lh, ph = getattr(lopts, "history", 0), getattr(popts, "history", None)
     if ph is not None and lh != ph:
         raise OptionError(f"learner.options.history ({lh}) and planner.options.history ({ph}) "

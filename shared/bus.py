@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 from urllib.parse import parse_qsl
 
@@ -174,7 +174,8 @@ class Bus:
         self._handles.append(sub)
         self._subscribers.append(sub)
 
-    def queryable(self, key: str, handler: Callable[[dict[str, str]], list[Message]]) -> None:
+    def queryable(self, key: str,
+                  handler: Callable[[dict[str, str]], Sequence[Message]]) -> None:
         """``handler(parameters)`` returns the messages to reply with."""
 
         def on_query(query: zenoh.Query) -> None:

@@ -310,9 +310,9 @@ class Config(Section):
 
 def _unknown_key(loc: tuple[Any, ...]) -> str:
     """What to say of a key no section has: the closest valid key, or where such keys go."""
-    model: Any = Config
+    model: Any = Config  # a section model as the loop walks down; None when not one
     for part in loc[:-1]:
-        field = model.model_fields.get(str(part)) if isinstance(model, type) else None
+        field = getattr(model, "model_fields", {}).get(str(part))
         model = field.annotation if field is not None else None
         if not (isinstance(model, type) and issubclass(model, BaseModel)):
             model = None

@@ -175,7 +175,7 @@ class ActorLoop:
         primary_cpu, backup_cpu = ticker_cpus(self.cfg.cpu, self.cfg.backup_ticker)
         # The latest late ticks (a quarter period or more) with their wall-clock times,
         # so a stall can be matched against what else happened on the machine then.
-        self._stalls: deque[dict[str, float]] = deque(maxlen=32)
+        self._stalls: deque[dict[str, float | str]] = deque(maxlen=32)
         backup = None
         if backup_cpu is not None:
             offset = min(self.cfg.backup_after_ms * 1e-3, period / 4)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from services.env.base import Environment
 from services.env.env_spec import (
@@ -49,7 +49,7 @@ def serve(
     *,
     run: str = "default",
     connect: str | Sequence[str] = "tcp/127.0.0.1:7447",
-    mode: str = "lockstep",
+    mode: Literal["lockstep", "free"] = "lockstep",
     rate_hz: float = 10.0,
     max_steps: int = 1000,
     episodes: int | None = None,

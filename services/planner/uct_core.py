@@ -92,11 +92,13 @@ class UCTOptions:
             raise ValueError(f"vanir_scale must be one of {', '.join(VANIR_SCALES)}")
 
     def exploration_rule(self) -> Exploration:
+        # The "auto" fields are filled in by __post_init__; "or 0" only narrows the type.
         return Exploration(
-            epsilon=self.epsilon, variance=self.variance, novelty=self.novelty,
-            ee_visits=self.ee_visits, ee_reward=self.ee_reward,
-            ee_uncertain=self.ee_uncertain, ee_terminal=self.ee_terminal,
-            ee_noop=self.ee_noop, ee_known=self.ee_known, vanir_known=self.vanir_known,
+            epsilon=self.epsilon or 0.0, variance=self.variance or 0.0,
+            novelty=self.novelty or 0.0, ee_visits=self.ee_visits or 0,
+            ee_reward=self.ee_reward, ee_uncertain=self.ee_uncertain,
+            ee_terminal=self.ee_terminal, ee_noop=self.ee_noop or 0.0,
+            ee_known=self.ee_known, vanir_known=self.vanir_known,
             vanir_scale=self.vanir_scale)
 
 
