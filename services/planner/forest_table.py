@@ -30,11 +30,36 @@ from shared.snapshots.tabular import TabularModel, state_key
 MIN_PROB = 1e-6
 # At most this many successors per (state, action).
 MAX_SUCCESSORS = 4096
+# States expanded per jitted call: a call's fixed cost (typing its arguments) is a fifth of
+# one state's expansion on Taxi.
+EXPAND_BATCH = 8
 
 
 class ForestTable(NamedTuple):
     model: TabularModel
     clipped: int  # successors beyond max_states, mapped back to their source state
+
+
+class Expansion(NamedTuple):
+    """One state's expansion, per action ``a``: ``count[a]`` successors
+    ``succ[a, :count[a]]`` with probabilities ``prob[a, :count[a]]``, the expected reward and
+    the termination probability (for a batch of states, each array has a leading axis)."""
+
+    succ: np.ndarray  # (actions, MAX_SUCCESSORS, dim)
+    prob: np.ndarray  # (actions, MAX_SUCCESSORS)
+    count: np.ndarray  # (actions,) int64
+    reward: np.ndarray  # (actions,)
+    term: np.ndarray  # (actions,)
+
+
+class ExpandScratch(NamedTuple):
+    """Working buffers of :func:`_expand`: the successors being combined, and one output's
+    distribution."""
+
+    succ: np.ndarray  # (MAX_SUCCESSORS, dim)
+    prob: np.ndarray  # (MAX_SUCCESSORS,)
+    values: np.ndarray  # (forest.max_outcomes,)
+    probs: np.ndarray
 
 
 def check_tabulable(spec: EnvSpec, history: int) -> None:
@@ -52,33 +77,36 @@ def check_tabulable(spec: EnvSpec, history: int) -> None:
 
 
 @nb.njit(cache=True)
-def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_prob,
-            succ, prob, count, reward, term, scratch_s, scratch_p, buf_v, buf_p):
+def _expand(forest, state, lows, highs, min_prob, out, scratch):
     """Every action's expected reward, termination and joint successor distribution from
-    ``state`` (into ``succ[a, :count[a]]``, ``prob[a, :count[a]]``, summing to 1): the
-    product of the features' predicted distributions, values rounded and clipped to their
-    ranges, joint outcomes below ``min_prob`` dropped. At most ``succ.shape[1]`` outcomes
-    are kept (the first met); the rest's mass is renormalised away."""
+    ``state`` into ``out`` (an :class:`Expansion`, each action's probabilities summing to
+    1): the product of the features' predicted distributions, values rounded and clipped to
+    ``lows..highs``, joint outcomes below ``min_prob`` dropped. At most MAX_SUCCESSORS
+    outcomes are kept (the first met); the rest's mass is renormalised away."""
+    succ, prob, count, reward, term = out.succ, out.prob, out.count, out.reward, out.term
+    scratch_s, scratch_p, buf_v, buf_p = scratch.succ, scratch.prob, scratch.values, \
+        scratch.probs
+    num_actions, dim, relative = forest.num_actions, forest.dim, forest.relative
+    joint, joint_vectors = forest.joint_output, forest.joint_vectors
     cap = succ.shape[1]
     no_history = np.empty(0, dtype=np.int64)
     vals = np.empty(buf_v.size)
     ps = np.empty(buf_v.size)
     for a in range(num_actions):
         x = encode_input(state, a, no_history, num_actions, 0)
-        reward[a], _ = output_mean(arrs, dim, x, buf_v, buf_p, NO_DATA_REWARD)
+        reward[a], _ = output_mean(forest, dim, x, buf_v, buf_p, NO_DATA_REWARD)
         t = 0.0
-        if episodic:
-            t, _ = output_mean(arrs, dim + 1, x, buf_v, buf_p, 0.0)
+        if forest.episodic:
+            t, _ = output_mean(forest, dim + 1, x, buf_v, buf_p, 0.0)
         term[a] = min(max(t, 0.0), 1.0)
         k = 1
         succ[a, 0, :] = state
         prob[a, 0] = 1.0
-        joint = arrs.joint_output
         if joint >= 0:  # joint effects: the outcomes are the successors
-            n, _ = output_distribution(arrs, joint, x, buf_v, buf_p)
+            n, _ = output_distribution(forest, joint, x, buf_v, buf_p)
             k = max(min(n, cap), 1)
             for q in range(min(n, cap)):
-                row = arrs.joint_vectors[int(buf_v[q])]
+                row = joint_vectors[int(buf_v[q])]
                 inside = True
                 for f in range(dim):
                     v = np.rint(state[f] + row[f] if relative else row[f])
@@ -88,7 +116,7 @@ def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_
                     succ[a, q, :] = state
                 prob[a, q] = buf_p[q]
         for f in range(dim if joint >= 0 else 0, dim):  # per-feature outputs
-            n, _ = output_distribution(arrs, f, x, buf_v, buf_p)
+            n, _ = output_distribution(forest, f, x, buf_v, buf_p)
             nv = 0
             if n == 0:  # no data: the feature stays put
                 vals[0] = state[f]
@@ -133,6 +161,14 @@ def _expand(arrs, state, num_actions, dim, relative, episodic, lows, highs, min_
         count[a] = k
 
 
+@nb.njit(cache=True)
+def _expand_all(forest, states, lows, highs, min_prob, out, scratch):
+    """:func:`_expand` for every row of ``states``, into row b of each array of ``out``."""
+    for b in range(states.shape[0]):
+        one = Expansion(out.succ[b], out.prob[b], out.count[b], out.reward[b], out.term[b])
+        _expand(forest, states[b], lows, highs, min_prob, one, scratch)
+
+
 def tabulate(snap: ForestSnapshot, spec: EnvSpec, seeds: np.ndarray,
              max_states: int) -> ForestTable:
     """The forest's expected model over the states reachable from ``seeds`` (rows in order:
@@ -153,16 +189,13 @@ def tabulate(snap: ForestSnapshot, spec: EnvSpec, seeds: np.ndarray,
 
     for s in np.asarray(seeds, dtype=np.float64).reshape(-1, spec.dim):
         add(np.clip(np.rint(s), lows, highs))
-    arrs = snap.arrays()
-    leaf = snap.n_trees * snap.max_leaf_size
-    succ = np.empty((na, MAX_SUCCESSORS, spec.dim))
-    prob = np.empty((na, MAX_SUCCESSORS))
-    count = np.empty(na, dtype=np.int64)
-    r_row = np.empty(na)
-    t_row = np.empty(na)
-    scratch_s = np.empty((MAX_SUCCESSORS, spec.dim))
-    scratch_p = np.empty(MAX_SUCCESSORS)
-    buf_v, buf_p = np.empty(leaf), np.empty(leaf)
+    forest = snap.arrays()
+    batch = EXPAND_BATCH
+    out = Expansion(np.empty((batch, na, MAX_SUCCESSORS, spec.dim)),
+                    np.empty((batch, na, MAX_SUCCESSORS)), np.empty((batch, na), dtype=np.int64),
+                    np.empty((batch, na)), np.empty((batch, na)))
+    scratch = ExpandScratch(np.empty((MAX_SUCCESSORS, spec.dim)), np.empty(MAX_SUCCESSORS),
+                            np.empty(forest.max_outcomes), np.empty(forest.max_outcomes))
     reward: list[np.ndarray] = []
     terminal: list[np.ndarray] = []
     src: list[int] = []
@@ -172,26 +205,29 @@ def tabulate(snap: ForestSnapshot, spec: EnvSpec, seeds: np.ndarray,
     clipped = 0
     i = 0
     while i < len(states):
-        _expand(arrs, states[i], na, spec.dim, bool(snap.relative), bool(snap.episodic), lows,
-                highs, MIN_PROB, succ, prob, count, r_row, t_row, scratch_s, scratch_p, buf_v,
-                buf_p)
-        reward.append(r_row.copy())
-        terminal.append(t_row.copy())
-        for a in range(na):
-            alive = 1.0 - t_row[a]
-            merged: dict[int, float] = {}
-            for j in range(count[a]):
-                row = add(succ[a, j].copy())
-                if row is None:
-                    clipped += 1
-                    row = i
-                merged[row] = merged.get(row, 0.0) + prob[a, j] * alive
-            for row, p in merged.items():
-                src.append(i)
-                act.append(a)
-                dst.append(row)
-                w.append(p)
-        i += 1
+        # The next states already listed: an expansion depends on its state alone, so
+        # expanding them together lists new states in the same order as one by one.
+        todo = np.array(states[i: i + batch])
+        _expand_all(forest, todo, lows, highs, MIN_PROB, out, scratch)
+        for b in range(todo.shape[0]):
+            succ, prob, count, r_row, t_row = (arr[b] for arr in out)
+            reward.append(r_row.copy())
+            terminal.append(t_row.copy())
+            for a in range(na):
+                alive = 1.0 - t_row[a]
+                merged: dict[int, float] = {}
+                for j in range(count[a]):
+                    row = add(succ[a, j].copy())
+                    if row is None:
+                        clipped += 1
+                        row = i
+                    merged[row] = merged.get(row, 0.0) + prob[a, j] * alive
+                for row, p in merged.items():
+                    src.append(i)
+                    act.append(a)
+                    dst.append(row)
+                    w.append(p)
+            i += 1
     n = len(states)
     model = TabularModel(
         states=np.array(states, dtype=np.float64).reshape(n, spec.dim),

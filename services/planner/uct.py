@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -117,33 +117,130 @@ def choose_action(q: np.ndarray, rng: np.random.Generator, epsilon: float = 0.0)
     return explore(q, rng, "epsilon", epsilon)
 
 
+# -- what the jitted core reads ---------------------------------------------------------------
+
+
+class SearchParams(NamedTuple):
+    """The rollouts' settings (:class:`UCTPlanner`'s arguments and its :class:`Exploration`)."""
+
+    gamma: float
+    lam: float
+    bonus_scale: float  # UCB1's B = max(rrange, 1) / (1 - gamma)
+    max_depth: int
+    coupled: bool  # one uniform draw for all of a step's features, likeliest outcomes first
+    exact_k: float  # experienced outcomes weigh n / (n + exact_k) against the forest; < 0: off
+    variance: float  # VANIR's weights, per summed measure (the "mean" scale already divided)
+    novelty: float
+    vanir_known: bool
+    ee_visits: int  # explicit exploration (0: off), see Exploration
+    ee_reward: float
+    ee_uncertain: float
+    ee_noop: float
+    ee_terminal: bool
+    ee_known: bool
+
+
+class StateKey(NamedTuple):
+    """A state's table key: per value ``floor((s - low) * scale + offset)`` clipped to
+    ``0..radix - 1``, the digits of one mixed-radix integer."""
+
+    low: np.ndarray
+    scale: np.ndarray
+    offset: np.ndarray
+    radix: np.ndarray  # int64
+
+
+class SearchTable(NamedTuple):
+    """Per state (row ``sid``) its values and visit counts, and per (state, action) the
+    model's cached prediction: reward, termination, bonus, and per feature its outcomes'
+    place in the :class:`Pool`."""
+
+    states: np.ndarray  # (cap, dim + history)
+    q: np.ndarray  # (cap, actions)
+    nsa: np.ndarray  # (cap, actions) N(s, a)
+    ns: np.ndarray  # (cap,) N(s)
+    stamp: np.ndarray  # (cap,) int64, the last rollout that reached the state
+    root_count: np.ndarray  # (cap,) int64, rollouts started at the state
+    pred_version: np.ndarray  # (cap, actions) int64, the model version predicted with
+    pred_reward: np.ndarray  # (cap, actions)
+    pred_term: np.ndarray  # (cap, actions)
+    pred_bonus: np.ndarray  # (cap, actions)
+    pool_offset: np.ndarray  # (cap, actions, dim) int32
+    pool_len: np.ndarray  # (cap, actions, dim) int32
+
+
+class Pool(NamedTuple):
+    """Cached outcome distributions, one run per (state, action, feature): the outcomes
+    (changes with ``relative``, else values) and their cumulative probabilities."""
+
+    value: np.ndarray
+    cum_prob: np.ndarray
+
+
+class RealExperience(NamedTuple):
+    """What the agent really experienced, for novelty, ``exact_k`` and explicit
+    exploration: the snapshot's visited states by action (``states[start[a]:start[a + 1]]``)
+    with their planner keys, counts and sums, and the sorted keys of every state visited."""
+
+    states: np.ndarray
+    start: np.ndarray
+    keys: np.ndarray  # int64, empty unless a setting reads them
+    counts: np.ndarray
+    reward_sums: np.ndarray
+    term_sums: np.ndarray
+    known_keys: np.ndarray  # int64, sorted
+
+
+class RolloutPath(NamedTuple):
+    """One rollout's steps, for the backup."""
+
+    sid: np.ndarray  # int64
+    action: np.ndarray  # int64
+    reward: np.ndarray
+    first: np.ndarray  # bool: the state's first visit on this path
+
+
+class Scratch(NamedTuple):
+    """Buffers of one jitted call: the trees' input and one output's distribution."""
+
+    x: np.ndarray
+    values: np.ndarray
+    probs: np.ndarray
+
+
+# Slots of the counters array the jitted core updates in place.
+STATES_USED, POOL_USED, ROLLOUT_STAMP, MODEL_VERSION, SIM_STEPS = range(5)
+# Rollout status: done, or the state table / the pool must grow (or be emptied) first.
+RAN, TABLE_FULL, POOL_FULL = 0, 1, 2
+
+
 # -- jitted core ------------------------------------------------------------------------------
 
 
 @nb.njit(cache=True)
-def state_key(s, key_low, key_scale, key_off, key_radix):
-    key = np.int64(0)
+def state_key(s, key):
+    code = np.int64(0)
     for i in range(s.size):
-        b = np.int64(np.floor((s[i] - key_low[i]) * key_scale[i] + key_off[i]))
-        b = min(max(b, 0), key_radix[i] - 1)
-        key = key * key_radix[i] + b  # wraps (a hash) if the radix product overflows
-    return key
+        b = np.int64(np.floor((s[i] - key.low[i]) * key.scale[i] + key.offset[i]))
+        b = min(max(b, 0), key.radix[i] - 1)
+        code = code * key.radix[i] + b  # wraps (a hash) if the radix product overflows
+    return code
 
 
 @nb.njit(cache=True)
-def visit_keys(visit_states, key_low, key_scale, key_off, key_radix):
+def visit_keys(visit_states, key):
     """The planner's key (state features only) of each real visited state."""
     out = np.empty(visit_states.shape[0], dtype=np.int64)
     for q in range(visit_states.shape[0]):
-        out[q] = state_key(visit_states[q], key_low, key_scale, key_off, key_radix)
+        out[q] = state_key(visit_states[q], key)
     return out
 
 
 @nb.njit(cache=True)
-def _index_states(states, n, keymap, kp):
+def _index_states(states, n, keymap, key):
     """Key the first ``n`` rows of ``states`` into ``keymap`` (row index by key)."""
     for sid in range(n):
-        keymap[state_key(states[sid], kp[0], kp[1], kp[2], kp[3])] = sid
+        keymap[state_key(states[sid], key)] = sid
 
 
 def default_max_states(width: int, num_actions: int) -> int:
@@ -154,24 +251,24 @@ def default_max_states(width: int, num_actions: int) -> int:
     return max(int(TABLE_BUDGET_MB * 2**20 / per_state), 4096)
 
 
-@nb.njit(cache=True)
-def _lookup_or_add(s, keymap, kp, states, q, nsa, ns, c_ver, counters):
-    key = state_key(s, kp[0], kp[1], kp[2], kp[3])
-    if key in keymap:
-        return keymap[key]
-    sid = counters[0]
-    counters[0] += 1
-    keymap[key] = sid
+@nb.njit(cache=True, inline="always")
+def _lookup_or_add(s, keymap, key, states, q, nsa, ns, pred_version, counters):
+    code = state_key(s, key)
+    if code in keymap:
+        return keymap[code]
+    sid = counters[STATES_USED]
+    counters[STATES_USED] += 1
+    keymap[code] = sid
     states[sid] = s
     for a in range(q.shape[1]):
         q[sid, a] = np.random.random() * 0.01
         nsa[sid, a] = 1.0
-        c_ver[sid, a] = -1
+        pred_version[sid, a] = -1
     ns[sid] = 1.0
     return sid
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _ucb(sid, q, nsa, ns, bonus_scale):
     best = -np.inf
     choice = 0
@@ -200,13 +297,16 @@ def _most_likely_first(values, probs, n):
 
 
 @nb.njit(cache=True)
-def _fill_joint(sid, a, sv, c_off, c_len, pool_v, pool_c, arrs, joint, dim, relative,
-                counters, x, buf_v, buf_p):
+def _fill_joint(sid, a, sv, table, pool, forest, counters, scratch):
     """Joint effects: every feature's pool lists the joint outcomes in the same order with
     the same cumulative probabilities, so one shared draw picks one whole outcome. Returns
     (disagreement counted once per feature, probability that nothing changes)."""
-    n, dis = output_distribution(arrs, joint, x, buf_v, buf_p)
-    vectors = arrs.joint_vectors
+    buf_v, buf_p = scratch.values, scratch.probs
+    pool_value, pool_cum = pool.value, pool.cum_prob
+    pool_offset, pool_len = table.pool_offset, table.pool_len
+    dim, relative = forest.dim, forest.relative
+    n, dis = output_distribution(forest, forest.joint_output, scratch.x, buf_v, buf_p)
+    vectors = forest.joint_vectors
     p_stay = 1.0 if n == 0 else 0.0
     for q in range(n):
         row = int(buf_v[q])
@@ -217,176 +317,191 @@ def _fill_joint(sid, a, sv, c_off, c_len, pool_v, pool_c, arrs, joint, dim, rela
         if same:
             p_stay += buf_p[q]
     for f in range(dim):
-        off = counters[1]
+        off = counters[POOL_USED]
         if n == 0:  # no data: the state stays put
-            pool_v[off] = 0.0 if relative else sv[f]
-            pool_c[off] = 1.0
-            c_len[sid, a, f] = 1
+            pool_value[off] = 0.0 if relative else sv[f]
+            pool_cum[off] = 1.0
+            pool_len[sid, a, f] = 1
         else:
             acc = 0.0
             for q in range(n):
-                pool_v[off + q] = vectors[int(buf_v[q]), f]
+                pool_value[off + q] = vectors[int(buf_v[q]), f]
                 acc += buf_p[q]
-                pool_c[off + q] = acc
-            pool_c[off + n - 1] = 1.0
-            c_len[sid, a, f] = n
-        c_off[sid, a, f] = off
-        counters[1] += c_len[sid, a, f]
+                pool_cum[off + q] = acc
+            pool_cum[off + n - 1] = 1.0
+            pool_len[sid, a, f] = n
+        pool_offset[sid, a, f] = off
+        counters[POOL_USED] += pool_len[sid, a, f]
     return dis * dim, p_stay
 
 
 @nb.njit(cache=True)
-def _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start, lows, highs,
-          fparams, iparams, counters, x, buf_v, buf_p, kp, ee):
-    """Cache the model's prediction for (state ``sid``, action ``a``)."""
-    c_ver, c_r, c_t, c_b, c_off, c_len = cache
-    dim, n_act, n_hist, relative, episodic = iparams[1], iparams[2], iparams[3], iparams[4], \
-        iparams[5]
-    sv = states[sid]
+def _encode_state(sv, a, forest, x):
+    """The trees' input for (table state ``sv``: features then history, ``a``)."""
+    dim, n_act = forest.dim, forest.num_actions
     x[:] = 0.0
     x[:dim] = sv[:dim]
     x[dim + a] = 1.0
-    for k in range(n_hist):
+    for k in range(forest.history):
         h = int(sv[dim + k])
         if h >= 0:
             x[dim + n_act * (1 + k) + h] = 1.0
+
+
+@nb.njit(cache=True)
+def _fill(sid, a, params, key, table, pool, forest, seen, counters, scratch):
+    """Cache the model's prediction for (state ``sid``, action ``a``)."""
+    dim, relative, episodic = forest.dim, forest.relative, forest.episodic
+    x, buf_v, buf_p = scratch.x, scratch.values, scratch.probs
+    pool_value, pool_cum, output_tol = pool.value, pool.cum_prob, forest.output_tol
+    pool_offset, pool_len = table.pool_offset, table.pool_len
+    sv = table.states[sid]
+    _encode_state(sv, a, forest, x)
     dis_total = 0.0
     p_stay = 1.0  # predicted probability that the state does not change
-    joint = arrs.joint_output
-    if joint >= 0:
-        dis_total, p_stay = _fill_joint(sid, a, sv, c_off, c_len, pool_v, pool_c, arrs, joint,
-                                        dim, relative, counters, x, buf_v, buf_p)
-    for f in range(dim if joint >= 0 else 0, dim):  # per-feature outputs
-        n, dis = output_distribution(arrs, f, x, buf_v, buf_p)
+    joint = forest.joint_output >= 0
+    if joint:
+        dis_total, p_stay = _fill_joint(sid, a, sv, table, pool, forest, counters, scratch)
+    for f in range(dim if joint else 0, dim):  # per-feature outputs
+        n, dis = output_distribution(forest, f, x, buf_v, buf_p)
         dis_total += dis
-        off = counters[1]
+        off = counters[POOL_USED]
         if n == 0:
-            pool_v[off] = 0.0 if relative else sv[f]
-            pool_c[off] = 1.0
+            pool_value[off] = 0.0 if relative else sv[f]
+            pool_cum[off] = 1.0
             n = 1
         else:
             acc = 0.0
             same = 0.0 if relative else sv[f]
             p_f = 0.0
-            if fparams[13] != 0.0:
+            if params.coupled:
                 _most_likely_first(buf_v, buf_p, n)
             for q in range(n):
-                pool_v[off + q] = buf_v[q]
+                pool_value[off + q] = buf_v[q]
                 acc += buf_p[q]
-                pool_c[off + q] = acc
-                if abs(buf_v[q] - same) <= arrs.output_tol[f]:
+                pool_cum[off + q] = acc
+                if abs(buf_v[q] - same) <= output_tol[f]:
                     p_f += buf_p[q]
-            pool_c[off + n - 1] = 1.0
+            pool_cum[off + n - 1] = 1.0
             p_stay *= p_f
-        c_off[sid, a, f] = off
-        c_len[sid, a, f] = n
-        counters[1] += n
-    r, dis = output_mean(arrs, dim, x, buf_v, buf_p, NO_DATA_REWARD)
+        pool_offset[sid, a, f] = off
+        pool_len[sid, a, f] = n
+        counters[POOL_USED] += n
+    r, dis = output_mean(forest, dim, x, buf_v, buf_p, NO_DATA_REWARD)
     dis_total += dis
     t = 0.0
     if episodic:
-        t, dis = output_mean(arrs, dim + 1, x, buf_v, buf_p, 0.0)
+        t, dis = output_mean(forest, dim + 1, x, buf_v, buf_p, 0.0)
         dis_total += dis
         t = min(max(t, 0.0), 1.0)
+    use_exact = params.exact_k >= 0.0
+    explicit = params.ee_visits > 0
+    keep_to_known = params.ee_known or params.vanir_known
     n_seen = 0  # real experiences of this pair in this (discretised) state
-    key = np.int64(0)
-    keep_to_known = fparams[11] != 0.0 or fparams[12] != 0.0  # ee_known or vanir_known
-    if fparams[10] >= 0.0 or fparams[5] > 0.0 or keep_to_known:
-        key = state_key(sv[:dim], kp[0], kp[1], kp[2], kp[3])
-    if fparams[10] >= 0.0 or fparams[5] > 0.0:  # exact_k or explicit exploration
-        n_seen, r_sum, t_sum = visit_stats(key, a, ee[0], visit_start, ee[1], ee[2], ee[3])
-        if fparams[10] >= 0.0 and n_seen > 0 and not np.isnan(r_sum):
-            w = n_seen / (n_seen + fparams[10])  # blend in what was seen here
+    code = np.int64(0)
+    if use_exact or explicit or keep_to_known:
+        code = state_key(sv[:dim], key)
+    if use_exact or explicit:
+        n_seen, r_sum, t_sum = visit_stats(code, a, seen.keys, seen.start, seen.counts,
+                                           seen.reward_sums, seen.term_sums)
+        if use_exact and n_seen > 0 and not np.isnan(r_sum):
+            w = n_seen / (n_seen + params.exact_k)  # blend in what was seen here
             r = w * r_sum / n_seen + (1.0 - w) * r
             if episodic:
                 t = w * t_sum / n_seen + (1.0 - w) * t
     known = True  # a state visited for real (checked only when a bonus is kept to those)
     if keep_to_known:
-        i = np.searchsorted(ee[4], key)
-        known = i < ee[4].size and ee[4][i] == key
+        i = np.searchsorted(seen.known_keys, code)
+        known = i < seen.known_keys.size and seen.known_keys[i] == code
     bonus = 0.0
-    if known or fparams[12] == 0.0:
-        bonus = fparams[3] * dis_total
-        if fparams[4] != 0.0:
-            bonus += fparams[4] * novelty_distance(sv[:dim], a, visit_states, visit_start,
-                                                   lows, highs)
-    if fparams[5] > 0.0 and dis_total >= fparams[7] and p_stay >= fparams[9]:
-        if n_seen < fparams[5] and (known or fparams[11] == 0.0):
-            if fparams[8] != 0.0:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
-                bonus = fparams[6] / (1.0 - fparams[0]) - r
+    if known or not params.vanir_known:
+        bonus = params.variance * dis_total
+        if params.novelty != 0.0:
+            bonus += params.novelty * novelty_distance(sv[:dim], a, seen.states, seen.start,
+                                                       forest.lows, forest.highs)
+    if explicit and dis_total >= params.ee_uncertain and p_stay >= params.ee_noop:
+        if n_seen < params.ee_visits and (known or not params.ee_known):
+            if params.ee_terminal:  # R-Max: the pair ends the rollout worth ee_reward / (1 - g)
+                bonus = params.ee_reward / (1.0 - params.gamma) - r
                 t = 1.0
-            elif r + bonus < fparams[6]:
-                bonus = fparams[6] - r
-    c_r[sid, a] = r
-    c_t[sid, a] = t
-    c_b[sid, a] = bonus
-    c_ver[sid, a] = counters[3]
+            elif r + bonus < params.ee_reward:
+                bonus = params.ee_reward - r
+    table.pred_reward[sid, a] = r
+    table.pred_term[sid, a] = t
+    table.pred_bonus[sid, a] = bonus
+    table.pred_version[sid, a] = counters[MODEL_VERSION]
 
 
 @nb.njit(cache=True)
-def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cache, pool_v,
-              pool_c, arrs, visit_states, visit_start, lows, highs, fparams, iparams, counters,
-              path_sid, path_a, path_r, path_first, ee):
-    """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done).
-    Status 1: the state table, 2: the prediction pool needs to grow first."""
-    gamma, lam, bonus_scale = fparams[0], fparams[1], fparams[2]
+def _rollouts(n_roll, root, params, key, keymap, table, pool, forest, seen, counters, path):
+    """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done), status
+    TABLE_FULL or POOL_FULL when the state table or the prediction pool must grow first."""
+    gamma, lam, max_depth = params.gamma, params.lam, params.max_depth
+    dim, n_hist, relative = forest.dim, forest.history, forest.relative
+    need = forest.max_outcomes
     # One draw for all of a step's features (joint effects: the pools are laid out so).
-    coupled = fparams[13] != 0.0 or arrs.joint_output >= 0
-    max_depth, dim, n_act, n_hist, relative, episodic, need = (
-        iparams[0], iparams[1], iparams[2], iparams[3], iparams[4], iparams[5], iparams[6])
-    c_ver, c_r, c_t, c_b, c_off, c_len = cache
+    coupled = params.coupled or forest.joint_output >= 0
+    may_end = forest.episodic or params.ee_terminal
+    # Members read once: a member read in a loop costs a reference count each time.
+    states, q, nsa, ns = table.states, table.q, table.nsa, table.ns
+    stamp, root_count = table.stamp, table.root_count
+    pred_version, pred_reward, pred_term, pred_bonus = (
+        table.pred_version, table.pred_reward, table.pred_term, table.pred_bonus)
+    pool_offset, pool_len, pool_value, pool_cum = (
+        table.pool_offset, table.pool_len, pool.value, pool.cum_prob)
+    path_sid, path_action, path_reward, path_first = path.sid, path.action, path.reward, path.first
+    bonus_scale = params.bonus_scale
+    lows, highs = forest.lows, forest.highs
     d_all = dim + n_hist
     s = np.empty(d_all)
     s2 = np.empty(d_all)
-    x = np.empty(dim + n_act * (1 + n_hist))
-    buf_v = np.empty(need)
-    buf_p = np.empty(need)
+    scratch = Scratch(np.empty(dim + forest.num_actions * (1 + n_hist)), np.empty(need),
+                      np.empty(need))
     done = 0
     steps = 0
     for _ in range(n_roll):
-        if counters[0] + max_depth + 1 > states.shape[0]:
-            counters[4] += steps
-            return 1, done
-        if counters[1] + (max_depth + 1) * dim * need > pool_v.size:
-            counters[4] += steps
-            return 2, done
-        counters[2] += 1
-        st = counters[2]
+        if counters[STATES_USED] + max_depth + 1 > states.shape[0]:
+            counters[SIM_STEPS] += steps
+            return TABLE_FULL, done
+        if counters[POOL_USED] + (max_depth + 1) * dim * need > pool_value.size:
+            counters[SIM_STEPS] += steps
+            return POOL_FULL, done
+        counters[ROLLOUT_STAMP] += 1
+        st = counters[ROLLOUT_STAMP]
         s[:] = root
         depth = 0
         terminal = False
         tail = 0.0
         while True:
-            sid = _lookup_or_add(s, keymap, kp, states, q, nsa, ns, c_ver, counters)
+            sid = _lookup_or_add(s, keymap, key, states, q, nsa, ns, pred_version, counters)
             if depth == 0:
-                rootcnt[sid] += 1
+                root_count[sid] += 1
             if depth >= max_depth:
                 tail = q[sid].max()
                 break
             a = _ucb(sid, q, nsa, ns, bonus_scale)
-            if c_ver[sid, a] != counters[3]:
-                _fill(sid, a, states, cache, pool_v, pool_c, arrs, visit_states, visit_start,
-                      lows, highs, fparams, iparams, counters, x, buf_v, buf_p, kp, ee)
+            if pred_version[sid, a] != counters[MODEL_VERSION]:
+                _fill(sid, a, params, key, table, pool, forest, seen, counters, scratch)
             path_sid[depth] = sid
-            path_a[depth] = a
-            path_r[depth] = c_r[sid, a] + c_b[sid, a]
+            path_action[depth] = a
+            path_reward[depth] = pred_reward[sid, a] + pred_bonus[sid, a]
             path_first[depth] = stamp[sid] != st
             stamp[sid] = st
             depth += 1
-            if (episodic or fparams[8] != 0.0) and np.random.random() < c_t[sid, a]:
+            if may_end and np.random.random() < pred_term[sid, a]:
                 terminal = True
                 break
             inside = True
             u = np.random.random()  # coupled: this one draw serves every feature
             for f in range(dim):
-                off = c_off[sid, a, f]
-                n = c_len[sid, a, f]
+                off = pool_offset[sid, a, f]
+                n = pool_len[sid, a, f]
                 if f > 0 and not coupled:
                     u = np.random.random()
                 k = 0
-                while k < n - 1 and u >= pool_c[off + k]:
+                while k < n - 1 and u >= pool_cum[off + k]:
                     k += 1
-                v = pool_v[off + k]
+                v = pool_value[off + k]
                 s2[f] = s[f] + v if relative else v
                 if s2[f] < lows[f] - OUT_OF_BOUNDS_EPS or s2[f] > highs[f] + OUT_OF_BOUNDS_EPS:
                     inside = False
@@ -402,19 +517,19 @@ def _rollouts(n_roll, root, keymap, kp, states, q, nsa, ns, stamp, rootcnt, cach
         g = tail
         for k in range(depth - 1, -1, -1):
             if terminal and k == depth - 1:
-                target = path_r[k]
+                target = path_reward[k]
             else:
-                target = path_r[k] + gamma * g
+                target = path_reward[k] + gamma * g
             sid = path_sid[k]
-            a = path_a[k]
+            a = path_action[k]
             if path_first[k]:
                 nsa[sid, a] += 1.0
                 ns[sid] += 1.0
                 q[sid, a] += 10.0 / (nsa[sid, a] + 10.0) * (target - q[sid, a])
             g = lam * target + (1.0 - lam) * q[sid].max()
         done += 1
-    counters[4] += steps
-    return 0, done
+    counters[SIM_STEPS] += steps
+    return RAN, done
 
 
 # -- Python planner ---------------------------------------------------------------------------
@@ -468,87 +583,75 @@ class UCTPlanner:
         self.dim = spec.dim
         self.num_actions = spec.num_actions
         seed_sampler(seed)
-        # Key parameters: discrete features round, continuous ones fall in ``nstates`` bins,
-        # history entries (-1 = none) take num_actions + 1 values.
-        lows, highs = spec.lows, spec.highs
-        bins = resolve_nstates(nstates, self.dim)
-        self.nstates = bins
-        low, scale, off, radix = [], [], [], []
-        for f, lo, hi, nstates in zip(spec.features, lows, highs, bins, strict=True):
-            if f.discrete:
-                low.append(lo), scale.append(1.0), off.append(0.5)
-                radix.append(int(round(hi - lo)) + 1)
-            else:
-                low.append(lo), scale.append(nstates / max(hi - lo, 1e-12)), off.append(0.0)
-                radix.append(nstates)
-        for _ in range(history):
-            low.append(-1.0), scale.append(1.0), off.append(0.5)
-            radix.append(self.num_actions + 1)
-        self._kp = (np.array(low), np.array(scale), np.array(off), np.array(radix, np.int64))
+        self.nstates = resolve_nstates(nstates, self.dim)
+        self._key = _state_key(spec, self.nstates, history)
         self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
         self._alloc(self.max_states)
-        self._pool_v = np.zeros(1 << 16)
-        self._pool_c = np.zeros(1 << 16)
-        # counters: states used, pool used, rollout stamp, model version, simulated steps
-        self._counters = np.zeros(5, dtype=np.int64)
-        self._path_sid = np.zeros(max_depth + 1, np.int64)
-        self._path_a = np.zeros(max_depth + 1, np.int64)
-        self._path_r = np.zeros(max_depth + 1)
-        self._path_first = np.zeros(max_depth + 1, np.bool_)
+        self._pool = Pool(np.zeros(1 << 16), np.zeros(1 << 16))
+        self._counters = np.zeros(5, dtype=np.int64)  # by STATES_USED, POOL_USED, ...
+        self._path = RolloutPath(np.zeros(max_depth + 1, np.int64),
+                                 np.zeros(max_depth + 1, np.int64), np.zeros(max_depth + 1),
+                                 np.zeros(max_depth + 1, np.bool_))
         ex = self.exploration
-        ee_reward = spec.reward_max if ex.ee_reward is None else ex.ee_reward
         variance, novelty = ex.variance, ex.novelty
         if ex.vanir_scale == "mean":  # the jitted core sums; averaging is a fixed weight
             variance /= self.dim + 1 + int(spec.episodic)
             novelty /= self.dim
-        self._fparams = np.array([gamma, lam, max(spec.reward_range, 1.0) / (1.0 - gamma),
-                                  variance, novelty, float(ex.ee_visits), ee_reward,
-                                  ex.ee_uncertain, float(ex.ee_terminal), ex.ee_noop,
-                                  -1.0 if exact_k is None else float(exact_k),
-                                  float(ex.ee_known), float(ex.vanir_known),
-                                  float(coupled)])
-        # Real visits by planner key: keys, counts, reward sums, termination sums, and the
-        # sorted distinct keys of every state visited (any action).
-        self._ee = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
-                    np.zeros(0, np.int64))
+        self._params = SearchParams(
+            gamma=float(gamma), lam=float(lam),
+            bonus_scale=max(spec.reward_range, 1.0) / (1.0 - gamma), max_depth=int(max_depth),
+            coupled=self.coupled, exact_k=-1.0 if exact_k is None else float(exact_k),
+            variance=float(variance), novelty=float(novelty), vanir_known=bool(ex.vanir_known),
+            ee_visits=int(ex.ee_visits),
+            ee_reward=float(spec.reward_max if ex.ee_reward is None else ex.ee_reward),
+            ee_uncertain=float(ex.ee_uncertain), ee_noop=float(ex.ee_noop),
+            ee_terminal=bool(ex.ee_terminal), ee_known=bool(ex.ee_known),
+        )
         self._snapshot: ForestSnapshot | None = None
         self.model_version: Any = None
 
     def _alloc(self, cap: int) -> None:
         """The whole table at once, all zeros: the OS maps zeroed pages only when a row is
         first written, so memory grows with the states reached, and never by copying."""
-        d, a = self.dim + self.history, self.num_actions
-        self._states = np.zeros((cap, d))
-        self._q = np.zeros((cap, a))
-        self._nsa = np.zeros((cap, a))  # a row's counts are set when its state is added
-        self._ns = np.zeros(cap)
-        self._stamp = np.zeros(cap, np.int64)
-        self._rootcnt = np.zeros(cap, np.int64)
-        # Cached prediction versions start at 0, always stale (set_model makes it >= 1);
-        # pool offsets and lengths in int32: they are most of a state's bytes.
-        self._cache = (np.zeros((cap, a), np.int64), np.zeros((cap, a)), np.zeros((cap, a)),
-                       np.zeros((cap, a)), np.zeros((cap, a, self.dim), np.int32),
-                       np.zeros((cap, a, self.dim), np.int32))
+        d, a, f = self.dim + self.history, self.num_actions, self.dim
+        self._table = SearchTable(
+            states=np.zeros((cap, d)), q=np.zeros((cap, a)),
+            nsa=np.zeros((cap, a)),  # a row's counts are set when its state is added
+            ns=np.zeros(cap), stamp=np.zeros(cap, np.int64), root_count=np.zeros(cap, np.int64),
+            # Cached prediction versions start at 0, always stale (set_model makes it >= 1);
+            # pool offsets and lengths in int32: they are most of a state's bytes.
+            pred_version=np.zeros((cap, a), np.int64), pred_reward=np.zeros((cap, a)),
+            pred_term=np.zeros((cap, a)), pred_bonus=np.zeros((cap, a)),
+            pool_offset=np.zeros((cap, a, f), np.int32), pool_len=np.zeros((cap, a, f), np.int32),
+        )
 
-    def _table(self) -> tuple[np.ndarray, ...]:
-        return (self._states, self._q, self._nsa, self._ns, self._stamp, self._rootcnt,
-                *self._cache)
+    # The search tree as uct_core reads it (read-only views).
+    @property
+    def _states(self) -> np.ndarray:
+        return self._table.states
+
+    @property
+    def _q(self) -> np.ndarray:
+        return self._table.q
+
+    @property
+    def _ns(self) -> np.ndarray:
+        return self._table.ns
 
     def _evict(self) -> None:
         """Keep the half of the states a rollout reached most recently (the root, reached
         by every rollout, always stays); the rest and their values are forgotten."""
-        n = int(self._counters[0])
-        keep = np.sort(np.argsort(self._stamp[:n], kind="stable")[n - n // 2:])
-        for arr in self._table():
+        n = int(self._counters[STATES_USED])
+        keep = np.sort(np.argsort(self._table.stamp[:n], kind="stable")[n - n // 2:])
+        for arr in self._table:
             arr[: keep.size] = arr[keep]
-        self._counters[0] = keep.size
+        self._counters[STATES_USED] = keep.size
         self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
-        _index_states(self._states, keep.size, self._keymap, self._kp)
+        _index_states(self._table.states, keep.size, self._keymap, self._key)
         self.evicted_states += n - keep.size
 
     def _grow_pool(self) -> None:
-        self._pool_v = np.concatenate([self._pool_v, np.zeros_like(self._pool_v)])
-        self._pool_c = np.concatenate([self._pool_c, np.zeros_like(self._pool_c)])
+        self._pool = Pool(*(np.concatenate([arr, np.zeros_like(arr)]) for arr in self._pool))
 
     # -- model ----------------------------------------------------------------------------
 
@@ -566,18 +669,25 @@ class UCTPlanner:
             return
         self._snapshot = snap
         self.model_version = version
-        self._arrs = snap.arrays()
+        self._forest = snap.arrays()
+        self._seen = self._real_experience(snap)
+        self._counters[MODEL_VERSION] += 1  # every cached prediction is now stale
+        self._counters[POOL_USED] = 0  # so the pool can be reused from the start
+        n = int(self._counters[STATES_USED])
+        t = self._table
+        np.minimum(t.nsa[:n], COUNT_CAP, out=t.nsa[:n])
+        np.minimum(t.ns[:n], COUNT_CAP * self.num_actions, out=t.ns[:n])
+
+    def _real_experience(self, snap: ForestSnapshot) -> RealExperience:
+        """The snapshot's real visits, keyed by planner state where a setting reads them."""
         ex = self.exploration
+        keys = np.zeros(0, np.int64)
+        counts, rewards, terms = np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
         if ex.ee_visits > 0 or self.exact_k is not None or ex.vanir_known:
-            keys = visit_keys(snap.visit_states, *self._kp)
-            self._ee = (keys, snap.visit_counts, snap.visit_rewards, snap.visit_terms,
-                        np.unique(keys))
-        self._need = max(1, snap.n_trees * snap.max_leaf_size)
-        self._counters[3] += 1  # every cached prediction is now stale
-        self._counters[1] = 0  # so the pool can be reused from the start
-        n = int(self._counters[0])
-        np.minimum(self._nsa[:n], COUNT_CAP, out=self._nsa[:n])
-        np.minimum(self._ns[:n], COUNT_CAP * self.num_actions, out=self._ns[:n])
+            keys = visit_keys(snap.visit_states, self._key)
+            counts, rewards, terms = snap.visit_counts, snap.visit_rewards, snap.visit_terms
+        return RealExperience(snap.visit_states, snap.visit_start, keys, counts, rewards,
+                              terms, np.unique(keys))
 
     # -- planning -------------------------------------------------------------------------
 
@@ -609,43 +719,34 @@ class UCTPlanner:
             want = _CHUNK if deadline_s is not None else max_rollouts - total
             if max_rollouts is not None:
                 want = min(want, max_rollouts - total)
-            status, done = _rollouts(
-                want, root, self._keymap, self._kp, self._states, self._q, self._nsa, self._ns,
-                self._stamp, self._rootcnt, self._cache, self._pool_v, self._pool_c, self._arrs,
-                self._snapshot.visit_states, self._snapshot.visit_start, self._snapshot.lows,
-                self._snapshot.highs, self._fparams, self._iparams(), self._counters,
-                self._path_sid, self._path_a, self._path_r, self._path_first, self._ee)
+            status, done = _rollouts(want, root, self._params, self._key, self._keymap,
+                                     self._table, self._pool, self._forest, self._seen,
+                                     self._counters, self._path)
             total += int(done)
-            if status == 1:
+            if status == TABLE_FULL:
                 self._evict()
-            elif status == 2:
+            elif status == POOL_FULL:
                 self._grow_pool()
         return total
 
     def _know_root(self, root: np.ndarray) -> None:
         """The root is a real state even before any action is taken in it: add it to the
         known states, and drop its cached predictions made while it was not."""
-        known = self._ee[4]
-        key = state_key(root[: self.dim], *self._kp)
-        i = int(np.searchsorted(known, key))
-        if i < known.size and known[i] == key:
+        known = self._seen.known_keys
+        code = state_key(root[: self.dim], self._key)
+        i = int(np.searchsorted(known, code))
+        if i < known.size and known[i] == code:
             return
-        self._ee = (*self._ee[:4], np.insert(known, i, key))
-        sid = int(self._keymap.get(state_key(root, *self._kp), -1))
+        self._seen = self._seen._replace(known_keys=np.insert(known, i, code))
+        sid = int(self._keymap.get(state_key(root, self._key), -1))
         if sid >= 0:
-            self._cache[0][sid, :] = 0
-
-    def _iparams(self) -> np.ndarray:
-        snap = self._snapshot
-        assert snap is not None
-        return np.array([self.max_depth, self.dim, self.num_actions, self.history,
-                         snap.relative, snap.episodic, self._need], dtype=np.int64)
+            self._table.pred_version[sid, :] = 0
 
     # -- reading values -------------------------------------------------------------------
 
     def _sid(self, state: Any, history: Any) -> int:
-        key = state_key(self._root(state, history), *self._kp)
-        return int(self._keymap.get(key, -1))
+        code = state_key(self._root(state, history), self._key)
+        return int(self._keymap.get(code, -1))
 
     def q_values(self, state: Any, history: Any = ()) -> np.ndarray:
         """Q(s, .) (zeros for a state never planned from or through).
@@ -661,13 +762,13 @@ class UCTPlanner:
         sid = self._sid(state, history)
         if sid < 0:
             return np.zeros(self.num_actions)
-        q = self._q[sid].copy()
+        t = self._table
+        q = t.q[sid].copy()
         if not self.exact_stays:
             return q
         stay = self._certain_stays(sid)
         if stay.any() and not stay.all():
-            c_r, c_b = self._cache[1], self._cache[3]
-            r_stay = c_r[sid, stay] + c_b[sid, stay]
+            r_stay = t.pred_reward[sid, stay] + t.pred_bonus[sid, stay]
             v = max(q[~stay].max(), r_stay.max() / (1.0 - self.gamma))
             q[stay] = r_stay + self.gamma * v
         return q
@@ -679,17 +780,18 @@ class UCTPlanner:
         stay = np.zeros(self.num_actions, dtype=bool)
         if self.history or self._snapshot is None:
             return stay
-        c_ver, _, c_t, _, c_off, c_len = self._cache
-        tol = self._arrs.output_tol
-        relative = bool(self._snapshot.relative)
-        s = self._states[sid, : self.dim]
+        t = self._table
+        tol = self._forest.output_tol
+        relative = self._forest.relative
+        s = t.states[sid, : self.dim]
         for a in range(self.num_actions):
-            if c_ver[sid, a] != self._counters[3] or c_t[sid, a] > 0.0:
+            if t.pred_version[sid, a] != self._counters[MODEL_VERSION] or \
+                    t.pred_term[sid, a] > 0.0:
                 continue
             same = True
             for f in range(self.dim):
-                off, n = int(c_off[sid, a, f]), int(c_len[sid, a, f])
-                vals = self._pool_v[off: off + n]
+                off, n = int(t.pool_offset[sid, a, f]), int(t.pool_len[sid, a, f])
+                vals = self._pool.value[off: off + n]
                 target = 0.0 if relative else s[f]
                 if np.any(np.abs(vals - target) > tol[f]):
                     same = False
@@ -702,16 +804,33 @@ class UCTPlanner:
         sid = self._sid(state, history)
         if sid < 0:
             return np.ones(self.num_actions), 1.0
-        return self._nsa[sid].copy(), float(self._ns[sid])
+        return self._table.nsa[sid].copy(), float(self._table.ns[sid])
 
     def rollouts_from(self, state: Any, history: Any = ()) -> int:
         sid = self._sid(state, history)
-        return int(self._rootcnt[sid]) if sid >= 0 else 0
+        return int(self._table.root_count[sid]) if sid >= 0 else 0
 
     @property
     def num_states(self) -> int:
-        return int(self._counters[0])
+        return int(self._counters[STATES_USED])
 
     @property
     def simulated_steps(self) -> int:
-        return int(self._counters[4])
+        return int(self._counters[SIM_STEPS])
+
+
+def _state_key(spec: EnvSpec, bins: list[int], history: int) -> StateKey:
+    """Discrete features round, continuous ones fall in ``bins`` bins, history entries
+    (-1 = none) take num_actions + 1 values."""
+    low, scale, off, radix = [], [], [], []
+    for f, lo, hi, n in zip(spec.features, spec.lows, spec.highs, bins, strict=True):
+        if f.discrete:
+            low.append(lo), scale.append(1.0), off.append(0.5)
+            radix.append(int(round(hi - lo)) + 1)
+        else:
+            low.append(lo), scale.append(n / max(hi - lo, 1e-12)), off.append(0.0)
+            radix.append(n)
+    for _ in range(history):
+        low.append(-1.0), scale.append(1.0), off.append(0.5)
+        radix.append(spec.num_actions + 1)
+    return StateKey(np.array(low), np.array(scale), np.array(off), np.array(radix, np.int64))

@@ -213,6 +213,8 @@ class ForestArrays(NamedTuple):
     history: int
     relative: bool
     episodic: bool
+    lows: np.ndarray  # (dim,) the features' ranges
+    highs: np.ndarray
     max_outcomes: int  # the most outcomes one output's distribution can have
     output_kind: np.ndarray  # (outputs,) KIND_C45 or KIND_M5
     output_tol: np.ndarray  # (outputs,) C4.5 outcomes closer than this merge
@@ -316,7 +318,7 @@ class ForestSnapshot:
         return ForestArrays(
             dim=self.dim, num_actions=self.num_actions, history=self.history,
             relative=bool(self.relative), episodic=bool(self.episodic),
-            max_outcomes=self.n_trees * self.max_leaf_size,
+            lows=self.lows, highs=self.highs, max_outcomes=self.n_trees * self.max_leaf_size,
             output_kind=self.output_kind, output_tol=self.output_tol,
             c45_root=self.tree_root,
             c45=C45Nodes(self.node_feature, self.node_kind, self.node_threshold,

@@ -75,18 +75,20 @@ def m5_tree_predict(nodes, root, smooth_k, x):
     (an :class:`M5Nodes`); 0.0 when ``root`` < 0 (a tree with no data)."""
     if root < 0:
         return 0.0
-    feature, threshold, count = nodes.feature, nodes.threshold, nodes.count
+    # Members read once: a member read in a loop costs a reference count each time.
+    feature, threshold, left, right = nodes.feature, nodes.threshold, nodes.left, nodes.right
+    coef, count = nodes.coef, nodes.count
     node = root
     acc = 0.0
     w = 1.0
     while feature[node] >= 0:
-        child = nodes.left[node] if x[feature[node]] <= threshold[node] else nodes.right[node]
+        child = left[node] if x[feature[node]] <= threshold[node] else right[node]
         if smooth_k > 0.0:
             nc = float(count[child])
-            acc += w * (smooth_k / (nc + smooth_k)) * _m5_node_model(nodes.coef, node, x)
+            acc += w * (smooth_k / (nc + smooth_k)) * _m5_node_model(coef, node, x)
             w = w * (nc / (nc + smooth_k))
         node = child
-    return acc + w * _m5_node_model(nodes.coef, node, x)
+    return acc + w * _m5_node_model(coef, node, x)
 
 
 @nb.njit(cache=True)
@@ -130,11 +132,11 @@ def m5_forest_predict_many(trees, xs):
 
 
 @nb.njit(cache=True)
-def m5_distribution(forest, out, x, buf_v, buf_p):
-    """M5 output ``out``: the non-empty trees' predictions (sorted) as equally likely
-    outcomes into ``buf_v/buf_p``; returns (n, disagreement = std / range, at most 1)."""
-    m = m5_tree_predictions(forest.m5, forest.m5_root[out], forest.m5_smooth_k[out], x,
-                            buf_v)
+def m5_distribution(nodes, roots, smooth_k, value_range, x, buf_v, buf_p):
+    """An M5 output (its trees' ``roots`` in ``nodes``): the non-empty trees' predictions
+    (sorted) as equally likely outcomes into ``buf_v/buf_p``; returns (n, disagreement =
+    std / ``value_range``, at most 1)."""
+    m = m5_tree_predictions(nodes, roots, smooth_k, x, buf_v)
     if m == 0:
         return 0, 0.0
     buf_v[:m] = np.sort(buf_v[:m])
@@ -146,7 +148,7 @@ def m5_distribution(forest, out, x, buf_v, buf_p):
     var = 0.0
     for i in range(m):
         var += (buf_v[i] - mean) * (buf_v[i] - mean)
-    return m, min(np.sqrt(var / m) / forest.m5_range[out], 1.0)
+    return m, min(np.sqrt(var / m) / value_range, 1.0)
 
 
 # -- C4.5 -----------------------------------------------------------------------------------
@@ -156,31 +158,31 @@ def m5_distribution(forest, out, x, buf_v, buf_p):
 def c45_leaf(nodes, node, x):
     """Leaf index reached by input ``x`` from node ``node`` of ``nodes`` (a
     :class:`C45Nodes`)."""
-    leaf = nodes.leaf
+    feature, kind, threshold, leaf = nodes.feature, nodes.kind, nodes.threshold, nodes.leaf
+    true, false = nodes.true, nodes.false
     while leaf[node] < 0:
-        v = x[nodes.feature[node]]
-        t = nodes.threshold[node]
-        ok = v > t if nodes.kind[node] == 0 else v == t
-        node = nodes.true[node] if ok else nodes.false[node]
+        v = x[feature[node]]
+        t = threshold[node]
+        ok = v > t if kind[node] == 0 else v == t
+        node = true[node] if ok else false[node]
     return leaf[node]
 
 
 @nb.njit(cache=True)
-def c45_distribution(forest, out, x, buf_v, buf_p):
-    """Averaged distribution of output ``out`` into ``buf_v/buf_p`` (sorted values);
-    returns (number of outcomes, disagreement). 0 outcomes: every tree is empty.
+def c45_distribution(nodes, roots, tol, x, buf_v, buf_p):
+    """Averaged distribution of a C4.5 output (its trees' ``roots`` in ``nodes``, values
+    within ``tol`` merged) into ``buf_v/buf_p`` (sorted values); returns (number of
+    outcomes, disagreement). 0 outcomes: every tree is empty.
 
     Disagreement: the mean over trees of the total-variation distance between a tree's
     distribution and the average (0 when all trees agree, at most 1).
     """
-    nodes = forest.c45
-    roots = forest.c45_root
-    leaf_start = nodes.leaf_start
-    n_trees = roots.shape[1]
+    leaf_start, leaf_values, leaf_probs = nodes.leaf_start, nodes.leaf_values, nodes.leaf_probs
+    n_trees = roots.size
     leaves = np.empty(n_trees, dtype=np.int64)
     m = 0
     for t in range(n_trees):
-        r = roots[out, t]
+        r = roots[t]
         if r >= 0:
             leaves[m] = c45_leaf(nodes, r, x)
             m += 1
@@ -197,12 +199,11 @@ def c45_distribution(forest, out, x, buf_v, buf_p):
     for j in range(m):
         lf = leaves[j]
         for q in range(leaf_start[lf], leaf_start[lf + 1]):
-            gv[k] = nodes.leaf_values[q]
-            gp[k] = nodes.leaf_probs[q]
+            gv[k] = leaf_values[q]
+            gp[k] = leaf_probs[q]
             gt[k] = j
             k += 1
     order = np.argsort(gv, kind="mergesort")
-    tol = forest.output_tol[out]
     per_tree = np.zeros((m, total))
     n = 0
     for q in range(total):
@@ -225,16 +226,20 @@ def c45_distribution(forest, out, x, buf_v, buf_p):
 # -- any output -------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+# The two entry points are inlined where they are called: a call passing the whole forest
+# by value costs more than their work.
+@nb.njit(cache=True, inline="always")
 def output_distribution(forest, out, x, buf_v, buf_p):
     """Distribution of output ``out`` (C4.5 or M5 by ``output_kind``), see
     :func:`c45_distribution` and :func:`m5_distribution`."""
     if forest.output_kind[out] == KIND_M5:
-        return m5_distribution(forest, out, x, buf_v, buf_p)
-    return c45_distribution(forest, out, x, buf_v, buf_p)
+        return m5_distribution(forest.m5, forest.m5_root[out], forest.m5_smooth_k[out],
+                               forest.m5_range[out], x, buf_v, buf_p)
+    return c45_distribution(forest.c45, forest.c45_root[out], forest.output_tol[out], x,
+                            buf_v, buf_p)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def output_mean(forest, out, x, buf_v, buf_p, empty):
     """Expected value of output ``out`` (``empty`` when no tree has data) and the trees'
     disagreement, as :func:`output_distribution` gives it."""
