@@ -28,7 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rtmba.cli import main as rtmba_main  # noqa: E402
-from rtmba.plots import read_run_dir  # noqa: E402
+from rtmba.runs import read_run_dir  # noqa: E402
 from services.env.taxi import DELIVER_REWARD, MOVE_REWARD, Taxi  # noqa: E402
 from shared.experience_log import read_log  # noqa: E402
 

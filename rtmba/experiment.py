@@ -31,15 +31,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from rtmba.plots import (
-    load_reference,
-    plot_all,
-    read_episode_rows,
-    reference_table,
-    run_mode,
-    run_variant,
-)
-from rtmba.summary import Run, parse_windows, write_results, write_summary
+from rtmba.plots import plot_all
+from rtmba.reference import load_reference, reference_table
+from rtmba.runs import Run, read_episode_rows, run_mode, run_variant, write_results
+from rtmba.summary import parse_windows, write_summary
 
 REPO = Path(__file__).resolve().parents[1]
 POLL_S = 0.25

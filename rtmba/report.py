@@ -18,7 +18,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from rtmba.plots import load_reference, reference_table, runs_of_dirs
+from rtmba.reference import load_reference, reference_table
+from rtmba.runs import add_run_arguments, positive_int, runs_of_dirs
 from rtmba.summary import LIFETIMES, parse_windows, write_summary
 
 
@@ -29,30 +30,16 @@ def _windows(text: str) -> list[tuple[int, int]]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rtmba summary", description=__doc__.splitlines()[0])
-    p.add_argument("dirs", nargs="+", metavar="DIR",
-                   help="run directories, or directories holding them (an experiment's --out)")
-    p.add_argument("--out", metavar="DIR",
-                   help="where summary.md and summary.json go (default: the first DIR)")
+    add_run_arguments(p, out_help="where summary.md and summary.json go",
+                      reference_help="no reference figures")
     p.add_argument("--windows", type=_windows, metavar="A-B,...",
                    help="episode windows (default 1-20,21-40,41-60,61-100,... of the fewest "
                         "episodes any run has)")
-    p.add_argument("--episodes", type=_positive, metavar="N", help="use only the first N episodes")
-    p.add_argument("--lifetime", type=_positive, metavar="STEPS",
+    p.add_argument("--lifetime", type=positive_int, metavar="STEPS",
                    help="cumulative reward over the first STEPS steps, for every env (default: "
                         "the thesis's lifetime of each env that has one)")
-    p.add_argument("--no-reference", action="store_true", help="no reference figures")
     return p
 
 

@@ -1,25 +1,23 @@
 """Summary statistics of experiments: cumulative reward over the time-constrained lifetime
 and over fixed episode windows, mean and 95% Student-t interval across seeds.
 
-Input is the tidy ``results.csv`` of :mod:`rtmba.experiment` (one row per episode:
-agent, env, seed, episode, reward, steps, wall_s). Episodes only record their return, so
+Input is runs' episodes (:class:`rtmba.runs.Run`: from run directories or an experiment's
+results.csv, see :mod:`rtmba.runs`). Episodes only record their return, so
 the cumulative reward over the first L steps counts every episode that ended by step L in
 full and the episode that straddles step L in proportion to its steps before L.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s", "variant",
-                  "mode"]
+from rtmba.runs import Run
 
 # The thesis's time-constrained lifetimes L (steps); L < 2 N A for each (Hester 2012).
 # Light World's is the reference run's length.
@@ -144,73 +142,6 @@ def window_label(w: tuple[int, int]) -> str:
     return f"{w[0]}-{w[1]}"
 
 
-# -- results.csv -------------------------------------------------------------------------
-
-
-@dataclass
-class Run:
-    """One (agent, env, seed) run's episodes, in order."""
-
-    agent: str
-    env: str
-    seed: int
-    rewards: list[float]
-    steps: list[int]
-    wall_s: list[float]
-    # The run's settings in the reference curves' naming ("" = the reference's defaults;
-    # see rtmba.plots.run_variant), so figures put it beside the matching reference run.
-    variant: str = ""
-    # How it planned: "10 Hz" (real time), "K 300" (budgeted), "" where unknown.
-    mode: str = ""
-
-    @property
-    def total_steps(self) -> int:
-        return sum(self.steps)
-
-    @property
-    def label(self) -> str:
-        """The row name in tables and figures: runs of one agent with other settings, or
-        planned another way, are other rows (``texplore [nstates10], 10 Hz``)."""
-        name = f"{self.agent} [{self.variant}]" if self.variant else self.agent
-        return f"{name}, {self.mode}" if self.mode else name
-
-
-def write_results(path: Path, runs: Iterable[Run]) -> int:
-    """Write the tidy results.csv; returns the number of rows."""
-    rows = 0
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(RESULT_COLUMNS)
-        for run in runs:
-            for i, (r, n, t) in enumerate(zip(run.rewards, run.steps, run.wall_s, strict=True)):
-                w.writerow([run.agent, run.env, run.seed, i + 1, f"{r:.10g}", n, f"{t:.3f}",
-                            run.variant, run.mode])
-                rows += 1
-    tmp.replace(path)
-    return rows
-
-
-def read_results(path: Path) -> list[Run]:
-    """Runs from a results.csv, grouped by (agent, env, seed, variant, mode), episodes in
-    order. Files written before the ``variant`` and ``mode`` columns read as the default
-    settings and an unknown mode."""
-    grouped: dict[tuple[str, str, int, str, str], list[tuple[int, float, int, float]]] = \
-        defaultdict(list)
-    with path.open() as fh:
-        for row in csv.DictReader(fh):
-            key = (row["agent"], row["env"], int(row["seed"]), row.get("variant") or "",
-                   row.get("mode") or "")
-            grouped[key].append((int(row["episode"]), float(row["reward"]), int(row["steps"]),
-                                 float(row["wall_s"] or 0.0)))
-    runs = []
-    for (agent, env, seed, variant, mode), eps in grouped.items():
-        eps.sort()
-        runs.append(Run(agent, env, seed, [e[1] for e in eps], [e[2] for e in eps],
-                        [e[3] for e in eps], variant, mode))
-    return runs
-
-
 # -- the summary -------------------------------------------------------------------------
 
 
@@ -236,7 +167,7 @@ def summarize(runs: Sequence[Run], lifetimes: dict[str, int] | None = None,
         life = None if nominal is None else min(nominal, shortest)
         fewest = min(len(r.rewards) for r in all_runs)
         wins = list(windows) if windows is not None else default_windows(fewest)
-        # A continuing task's runs are read one step an "episode" (rtmba.plots).
+        # A continuing task's runs are read one step an "episode" (rtmba.runs).
         per_step = all(set(r.steps) == {1} for r in all_runs)
         env_out: dict[str, Any] = {"lifetime": life, "lifetime_nominal": nominal,
                                    "shortest_run_steps": shortest,

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from rtmba.plots import discover
 from rtmba.plots import main as plot_main
+from rtmba.runs import discover
 from tests.integration.conftest import Processes
 
 T95_DF1 = 12.706  # two seeds: one degree of freedom

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from rtmba.cli import main
-from rtmba.plots import read_run_dir
+from rtmba.runs import read_run_dir
 from shared.experience_log import read_log
 
 

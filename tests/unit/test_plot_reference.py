@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from rtmba.plots import load_reference, plot_env, read_run_dir, run_mode, run_variant
-from rtmba.summary import Run
+from rtmba.plots import plot_env
+from rtmba.reference import load_reference
+from rtmba.runs import Run, read_run_dir, run_mode, run_variant
 
 
 @pytest.mark.parametrize("env, conf, want", [
@@ -93,7 +94,7 @@ def _capture_legend(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_runs_keep_their_variant_through_plot_main(tmp_path: Path) -> None:
-    from rtmba.plots import discover
+    from rtmba.runs import discover
 
     _run_dir(tmp_path / "runs" / "s1", '\n[env.options]\nbins = "10"\n')
     (run,) = discover([tmp_path / "runs"])

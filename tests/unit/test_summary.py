@@ -8,16 +8,14 @@ from pathlib import Path
 
 import pytest
 
+from rtmba.runs import Run, read_results, write_results
 from rtmba.summary import (
-    Run,
     default_windows,
     lifetime_reward,
     mean_ci,
     parse_windows,
-    read_results,
     summarize,
     t_critical,
-    write_results,
     write_summary,
 )
 
