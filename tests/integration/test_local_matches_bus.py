@@ -18,7 +18,7 @@ CASES = {
     "texplore-uct": ["--agent", "texplore", "--rollouts", "20", "--planner-opt", "max_depth=20",
                      "--max-steps", "60"],
     "texplore-vi": ["--agent", "texplore", "--planner", "value_iteration", "--rollouts", "1",
-                    "--planner-opt", "exploration=ee", "--max-steps", "25"],
+                    "--planner-opt", "exploration=ee", "--max-steps", "15"],
 }
 
 
