@@ -1,5 +1,6 @@
-# `make demo`, `make test` (the whole suite) and `make test-fast` (all but the tests marked
-# slow, on 2 pytest-xdist workers; FAST_JOBS=0 runs them in one process). Each creates or
+# `make demo`, `make test` (the whole suite: unit tests on 2 pytest-xdist workers, then the
+# integration tests in one process) and `make test-fast` (all but the tests marked slow, on
+# 2 workers; FAST_JOBS=0 runs either in one process). Each creates or
 # refreshes .venv only when pyproject.toml changed since the last install.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
@@ -21,8 +22,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/rtmba run --env taxi --agent rmax --episodes $(DEMO_EPISODES) --rollouts 1 --seed 1
 
+# The unit tests on $(FAST_JOBS) workers; the integration tests one at a time, since their
+# real-time checks want the machine's CPUs to themselves.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(FAST_JOBS) tests/unit
+	$(BIN)/python -m pytest -q tests/integration
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow" -n $(FAST_JOBS)
