@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rtmba.arg_types import positive_float, positive_int
 from rtmba.env_flags import user_env_options
 from shared.config import Config, ConfigError, load
 
@@ -19,26 +20,6 @@ def _key_value(text: str) -> tuple[str, str]:
     return key.strip(), value.strip()
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{value} must be greater than 0")
-    return value
-
-
 def _user_env_args(p: argparse.ArgumentParser) -> None:
     """Seeds and gymnasium-adapter flags (each becomes an env option; see docs/own-env.md)."""
     p.add_argument("--seeds", metavar="FILE",
@@ -48,7 +29,7 @@ def _user_env_args(p: argparse.ArgumentParser) -> None:
                    metavar="FEATURE=LO,HI",
                    help="gymnasium Box dimension (name or index) range, needed where its "
                         "bounds are infinite (repeatable)")
-    p.add_argument("--bins", type=_positive_int, metavar="N",
+    p.add_argument("--bins", type=positive_int, metavar="N",
                    help="continuous features (a built-in env's, or gymnasium Box dimensions) "
                         "as N equal-width integer bins")
     p.add_argument("--decode", metavar="FUNC",
@@ -112,25 +93,25 @@ def build_parser() -> argparse.ArgumentParser:
                           "(repeatable; docs/configuration.md)")
     run.add_argument("--exploration", choices=["greedy", "epsilon", "boltzmann"],
                      help="how the actor picks actions (default: the agent's own)")
-    run.add_argument("--episodes", type=_positive_int, help="stop after this many episodes")
-    run.add_argument("--steps", type=_positive_int, metavar="N",
+    run.add_argument("--episodes", type=positive_int, help="stop after this many episodes")
+    run.add_argument("--steps", type=positive_int, metavar="N",
                      help="stop after N steps in all (a continuing task's lifetime)")
     run.add_argument("--seed", type=int, help="random seed for every service")
     timing = run.add_mutually_exclusive_group()
-    timing.add_argument("--rate", type=_positive_float, metavar="HZ",
+    timing.add_argument("--rate", type=positive_float, metavar="HZ",
                         help="real-time mode: actor control rate (default 10 Hz)")
-    timing.add_argument("--rollouts", type=_positive_int, metavar="K",
+    timing.add_argument("--rollouts", type=positive_int, metavar="K",
                         help="budgeted mode: act after K planning updates from the current state")
-    run.add_argument("--max-steps", type=_positive_int, help="per-episode step cap (1000)")
+    run.add_argument("--max-steps", type=positive_int, help="per-episode step cap (1000)")
     run.add_argument("--env-mode", choices=["lockstep", "free"],
                      help="lockstep (default) or free-running env")
-    run.add_argument("--env-rate", type=_positive_float, metavar="HZ",
+    run.add_argument("--env-rate", type=positive_float, metavar="HZ",
                      help="free-running env step rate")
     run.add_argument("--run-dir", metavar="DIR",
                      help="results directory (default runs/<timestamp>-<env>-<agent>)")
     run.add_argument("--name", metavar="RUN", help="run name on the bus (default from the dir)")
     run.add_argument("--port", type=int, help="router TCP port on 127.0.0.1 (default: a free one)")
-    run.add_argument("--timeout", type=_positive_float, metavar="S",
+    run.add_argument("--timeout", type=positive_float, metavar="S",
                      help="give up (exit 1) if the episodes are not done after S seconds")
     run.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
     run.add_argument("--resume", metavar="DIR",
@@ -158,9 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--env-opt", action="append", type=_key_value, default=[],
                      metavar="KEY=VALUE")
     env.add_argument("--mode", choices=["lockstep", "free"])
-    env.add_argument("--rate", type=_positive_float, metavar="HZ", help="free-running rate")
-    env.add_argument("--max-steps", type=_positive_int)
-    env.add_argument("--episodes", type=_positive_int)
+    env.add_argument("--rate", type=positive_float, metavar="HZ", help="free-running rate")
+    env.add_argument("--max-steps", type=positive_int)
+    env.add_argument("--episodes", type=positive_int)
     env.add_argument("--seed", type=int)
 
     actor = sub.add_parser("actor", help="the control loop")
@@ -168,8 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     actor.add_argument("--id")
     actor.add_argument("--env-id")
     timing = actor.add_mutually_exclusive_group()
-    timing.add_argument("--rate", type=_positive_float, metavar="HZ")
-    timing.add_argument("--rollouts", type=_positive_int, metavar="K")
+    timing.add_argument("--rate", type=positive_float, metavar="HZ")
+    timing.add_argument("--rollouts", type=positive_int, metavar="K")
     actor.add_argument("--seed", type=int)
 
     learner = sub.add_parser("learner", help="model learning")

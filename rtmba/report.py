@@ -18,8 +18,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from rtmba.arg_types import positive_int
 from rtmba.reference import load_reference, reference_table
-from rtmba.runs import add_run_arguments, positive_int, runs_of_dirs
+from rtmba.runs import add_run_arguments, runs_of_dirs
 from rtmba.summary import LIFETIMES, parse_windows, write_summary
 
 

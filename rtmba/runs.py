@@ -21,6 +21,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from rtmba.arg_types import positive_int
+
 RESULT_COLUMNS = ["agent", "env", "seed", "episode", "reward", "steps", "wall_s", "variant",
                   "mode"]
 
@@ -249,17 +251,6 @@ def discover(paths: Sequence[Path]) -> list[Run]:
 
 
 # -- the commands that read runs (rtmba plot, rtmba summary) -----------------------------
-
-
-def positive_int(text: str) -> int:
-    """An argparse type: a whole number >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def add_run_arguments(p: argparse.ArgumentParser, out_help: str, reference_help: str) -> None:
