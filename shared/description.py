@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from shared.reward_expr import compile_expression
 from shared.structure import ActionStructure, ObjectView, check_structure
 
 
@@ -46,6 +47,38 @@ class FeatureSpec(BaseModel):
         return self.max - self.min
 
 
+class RewardModel(BaseModel):
+    """An env's reward and termination as known functions of a transition, written in the
+    expression language of :mod:`shared.reward_expr` over ``x`` (state), ``a`` (action
+    index) and ``y`` (next state), e.g. reward ``where(y[0] >= 0.6, 0, -1)``, terminal
+    ``y[0] >= 0.6``. ``terminal`` is a condition (or a probability in [0, 1])."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    reward: str = Field(min_length=1, max_length=4000)
+    terminal: str = Field(default="0", min_length=1, max_length=4000)
+
+    @model_validator(mode="after")
+    def _parses(self) -> RewardModel:
+        self.check(None)
+        return self
+
+    def check(self, dim: int | None) -> None:
+        """ValueError naming the field unless both expressions parse (and, with ``dim``,
+        index only features 0..dim-1)."""
+        for field in ("reward", "terminal"):
+            try:
+                compile_expression(getattr(self, field), dim)
+            except ValueError as exc:
+                raise ValueError(f"reward_model.{field}: {exc}") from None
+
+    def evaluate(self, x: Any, a: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(reward (M,), probability of ending (M,) in [0, 1]) of M transitions: ``x`` and
+        ``y`` (M, D) states, ``a`` (M,) action indices."""
+        reward = compile_expression(self.reward)(x, a, y)
+        terminal = np.clip(compile_expression(self.terminal)(x, a, y), 0.0, 1.0)
+        return reward, terminal
+
+
 class EnvSpec(BaseModel):
     """The contract every agent plans against (the gymnasium 'spaces' of rtmba)."""
 
@@ -67,6 +100,8 @@ class EnvSpec(BaseModel):
     structure: tuple[ActionStructure, ...] | None = None
     # ... and the state seen as objects with relations between them.
     objects: ObjectView | None = None
+    # ... and the reward and termination as known expressions of a transition.
+    reward_model: RewardModel | None = None
 
     @field_validator("reward_min", "reward_max")
     @classmethod
@@ -88,6 +123,8 @@ class EnvSpec(BaseModel):
             check_structure(self.structure, self.num_actions, self.dim)
         if self.objects is not None:
             self.objects.check(self.dim)
+        if self.reward_model is not None:
+            self.reward_model.check(self.dim)
         return self
 
     @property

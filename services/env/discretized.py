@@ -93,7 +93,8 @@ class Discretized(Environment):
             if not f.discrete else f
             for f, n in zip(spec.features, n_bins, strict=True)
         )
-        self._spec = spec.model_copy(update={"features": features})
+        # The known reward is written over the continuous values, not the bin indices.
+        self._spec = spec.model_copy(update={"features": features, "reward_model": None})
 
     @property
     def spec(self) -> EnvSpec:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from shared.description import EnvSpec, FeatureSpec
+from shared.description import EnvSpec, FeatureSpec, RewardModel
 from shared.structure import ActionStructure, ObjectView, check_structure
 
 # Slack for values that went through float arithmetic (a bound computed as 0.1 * 3).
@@ -52,6 +52,7 @@ def describe(
     reward_continuous: bool = False,
     structure: Sequence[ActionStructure | Mapping[str, Any]] | None = None,
     objects: ObjectView | Mapping[str, Any] | None = None,
+    reward_model: RewardModel | Mapping[str, str] | None = None,
 ) -> EnvSpec:
     """An :class:`EnvSpec` from plain values.
 
@@ -62,8 +63,10 @@ def describe(
     real-valued (TEXPLORE then regresses it) rather than a few distinct values.
     ``structure``: per action its dynamic Bayesian network (factored R-Max);
     ``objects``: the state as objects with relations (DOORMAX) — both from
-    :mod:`shared.structure`, or the same as plain dicts. Raises :class:`DescriptionError`
-    naming the field when something is wrong.
+    :mod:`shared.structure`, or the same as plain dicts. ``reward_model``: the reward
+    and termination as expressions of a transition (GP-RMAX; :mod:`shared.reward_expr`),
+    a :class:`shared.description.RewardModel` or ``{"reward": ..., "terminal": ...}``.
+    Raises :class:`DescriptionError` naming the field when something is wrong.
     """
     where = f"describe({name!r})"
     action_names: tuple[str, ...]
@@ -115,12 +118,13 @@ def describe(
         raise DescriptionError(f"{where}: reward must be (min, max), got {reward!r}") from None
     dbn = _structure(structure, num_actions, len(specs), where)
     view = _objects(objects, len(specs), where)
+    known = _reward_model(reward_model, len(specs), where)
     try:
         spec = EnvSpec(name=name, num_actions=num_actions, action_names=action_names,
                        features=tuple(specs), reward_min=lo_r, reward_max=hi_r,
                        stochastic=stochastic, episodic=episodic,
                        reward_continuous=bool(reward_continuous), structure=dbn,
-                       objects=view)
+                       objects=view, reward_model=known)
     except ValidationError as exc:
         raise DescriptionError(validation_message(exc, where)) from None
     return check_spec(spec, where)
@@ -161,6 +165,27 @@ def _objects(objects: Any, dim: int, where: str) -> ObjectView | None:
     except ValueError as exc:
         raise DescriptionError(f"{where}: objects: {exc}") from None
     return view
+
+
+def _reward_model(model: Any, dim: int, where: str) -> RewardModel | None:
+    """``model`` as a checked RewardModel; DescriptionError naming the expression."""
+    if model is None:
+        return None
+    try:
+        known = model if isinstance(model, RewardModel) else RewardModel.model_validate(model)
+        known.check(dim)
+    except ValidationError as exc:
+        # An expression's own error already names reward_model.<field>; a missing or
+        # misspelt field is named here.
+        lines = []
+        for item in exc.errors():
+            loc = ".".join(str(p) for p in item["loc"])
+            msg = item["msg"].removeprefix("Value error, ")
+            lines.append(f"{where}: {'reward_model.' + loc + ': ' if loc else ''}{msg}")
+        raise DescriptionError("\n".join(lines)) from None
+    except ValueError as exc:
+        raise DescriptionError(f"{where}: {exc}") from None
+    return known
 
 
 def check_spec(spec: Any, where: str = "env description") -> EnvSpec:

@@ -36,12 +36,13 @@ from services.env.plugins import as_environment
 from services.env.seeds import read_seeds
 from services.env.service import serve as serve_env
 from shared.config import BusConfig, EnvConfig
-from shared.description import EnvSpec, FeatureSpec
+from shared.description import EnvSpec, FeatureSpec, RewardModel
 from shared.structure import ActionStructure, ObjectSpec, ObjectView, RelationSpec, Term
 from shared.transition import Transition
 
-__all__ = ["Environment", "EnvSpec", "FeatureSpec", "Transition", "DescriptionError",
-           "ActionStructure", "ObjectSpec", "ObjectView", "RelationSpec", "Term",
+__all__ = ["Environment", "EnvSpec", "FeatureSpec", "RewardModel", "Transition",
+           "DescriptionError", "ActionStructure", "ObjectSpec", "ObjectView", "RelationSpec",
+           "Term",
            "describe", "check_spec", "observation_problem", "reward_problem", "read_seeds",
            "serve"]
 
