@@ -1,0 +1,383 @@
+"""Gaussian-process regression of one scalar target over a box of inputs.
+
+Inputs are scaled to the unit box by the bounds the process is built with, targets are
+standardised (mean 0, variance 1 over the data of the last fit), and the hyperparameters
+are chosen by minimising the negative log marginal likelihood with its analytic gradient
+(L-BFGS-B in a box of log-hyperparameters, one deterministic start and ``restarts`` random
+ones from the seed). ``add_data`` conditions on new points without choosing the
+hyperparameters again (a block append to the Cholesky factor).
+
+The parameter vector (``params``) is ``[log v0, log b, log sigma^2, *shape]``: signal and
+bias variances and noise variance in standardised target units, then the kernel's shape
+parameters (``kernels``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
+from scipy.linalg.lapack import dpotri
+from scipy.optimize import minimize
+
+from services.learner.gp.kernels import FloatArray, Kernel, make_kernel
+
+NOISE_INDEX = 2
+LOG_NOISE_MAX = math.log(1.0)  # noise beyond the targets' whole variance explains nothing
+START_LOG_NOISE = math.log(1e-2)
+# Relative to the mean diagonal; tried in turn (tenfold steps) when the plain factor fails.
+JITTER_MIN, JITTER_MAX = 1e-8, 1e-2
+# Up to this size the inverse is taken by two triangular solves: multithreaded OpenBLAS's
+# potri stalls for milliseconds on small matrices when the cores are busy (measured 30 ms
+# for 30 x 30 on a loaded 2-core machine); beyond it potri is the faster (2x at 1,000).
+SMALL_INVERSE = 150
+# Rows of test points handled at once in predict: bounds the (rows x n) cross-covariance.
+PREDICT_CELLS = 2_000_000
+
+
+class GPNumericalError(RuntimeError):
+    """The covariance matrix could not be factored (not finite, or not positive definite
+    even with the largest jitter)."""
+
+
+def cholesky_with_jitter(k: FloatArray) -> tuple[FloatArray, float]:
+    """Lower Cholesky factor of ``k`` (+ jitter I when needed) and the jitter added: none
+    first, then 1e-8 .. 1e-2 times the mean diagonal, tenfold each time."""
+    if not np.all(np.isfinite(k)):
+        raise GPNumericalError("the covariance matrix has non-finite entries: check the inputs "
+                               "and hyperparameters for NaN or inf")
+    try:
+        return cholesky(k, lower=True, check_finite=False), 0.0
+    except LinAlgError:
+        pass
+    scale = float(np.mean(np.diag(k))) if k.size else 1.0
+    scale = scale if scale > 0.0 else 1.0
+    relative = JITTER_MIN
+    while relative <= JITTER_MAX * (1 + 1e-9):
+        jitter = relative * scale
+        try:
+            return cholesky(k + jitter * np.eye(len(k)), lower=True, check_finite=False), jitter
+        except LinAlgError:
+            relative *= 10.0
+    raise GPNumericalError(f"the {len(k)}x{len(k)} covariance matrix is not positive definite "
+                           f"even with a jitter of {JITTER_MAX:g} times its mean diagonal "
+                           f"({JITTER_MAX * scale:g}); the inputs or hyperparameters are "
+                           "degenerate")
+
+
+class GaussianProcess:
+    """A GP over ``dim`` inputs in the box [lows, highs] (default the unit box), covariance
+    ``kind`` ("isotropic", "ard" or "lowrank" of ``rank``)."""
+
+    def __init__(self, kind: str, dim: int, lows: Sequence[float] | FloatArray | None = None,
+                 highs: Sequence[float] | FloatArray | None = None, *, rank: int = 1,
+                 seed: int = 0, min_noise: float = 1e-6, max_iter: int = 200) -> None:
+        self.kernel: Kernel = make_kernel(kind, dim, rank)
+        self.kind = kind
+        self.dim = dim
+        self.lows = np.zeros(dim) if lows is None else np.asarray(lows, dtype=np.float64)
+        self.highs = np.ones(dim) if highs is None else np.asarray(highs, dtype=np.float64)
+        if self.lows.shape != (dim,) or self.highs.shape != (dim,):
+            raise ValueError(f"lows and highs must each hold {dim} bounds, got shapes "
+                             f"{self.lows.shape} and {self.highs.shape}")
+        if not np.all(np.isfinite(self.lows)) or not np.all(np.isfinite(self.highs)) \
+                or np.any(self.highs <= self.lows):
+            raise ValueError("every input needs finite bounds with high > low, got lows "
+                             f"{self.lows.tolist()} and highs {self.highs.tolist()}")
+        if not 0.0 < min_noise < 1.0:
+            raise ValueError(f"min_noise (a share of the targets' variance) must be in (0, 1), "
+                             f"got {min_noise}")
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be at least 1, got {max_iter}")
+        self.min_noise = min_noise
+        self.max_iter = max_iter
+        self._rng = np.random.default_rng(seed)
+        self._params = self._start(None)
+        self._x = np.empty((0, dim))  # scaled inputs
+        self._y = np.empty(0)  # standardised targets
+        self._y_mean = 0.0
+        self._y_scale = 1.0
+        self._chol = np.empty((0, 0))
+        self._alpha = np.empty(0)
+        self._jitter = 0.0
+
+    # --- hyperparameters -------------------------------------------------------------
+    @property
+    def num_params(self) -> int:
+        return self.kernel.num_params + 1
+
+    @property
+    def params(self) -> FloatArray:
+        """The log-space hyperparameters ``[log v0, log b, log sigma^2, *shape]`` (a copy)."""
+        return self._params.copy()
+
+    def set_params(self, params: Sequence[float] | FloatArray) -> None:
+        """Use these hyperparameters (and condition the data held on them again)."""
+        self._params = self._checked(params)
+        self._factor()
+
+    def bounds(self) -> list[tuple[float, float]]:
+        noise = (math.log(self.min_noise), LOG_NOISE_MAX)
+        kernel = self.kernel.bounds()
+        return [*kernel[:NOISE_INDEX], noise, *kernel[NOISE_INDEX:]]
+
+    def length_scales(self) -> FloatArray:
+        """Per input dimension, the length-scale 1/sqrt(Omega_dd) in the unit box (a share of
+        that input's range): large for an input the targets do not depend on."""
+        return self.kernel.length_scales(self._kernel_params(self._params))
+
+    def hyperparameters(self) -> dict[str, float | list[float] | list[list[float]]]:
+        """Readable hyperparameters: variances in target units, length-scales and the
+        precision matrix in the unit box."""
+        scale2 = self._y_scale**2
+        kernel = self._kernel_params(self._params)
+        return {
+            "signal_variance": float(np.exp(self._params[0])) * scale2,
+            "bias_variance": float(np.exp(self._params[1])) * scale2,
+            "noise_variance": float(np.exp(self._params[NOISE_INDEX])) * scale2,
+            "length_scales": self.length_scales().tolist(),
+            "precision": self.kernel.precision(kernel[2:]).tolist(),
+        }
+
+    # --- data ------------------------------------------------------------------------
+    @property
+    def num_points(self) -> int:
+        return len(self._y)
+
+    @property
+    def jitter(self) -> float:
+        """The jitter the last factorisation needed (0 when none), in standardised units."""
+        return self._jitter
+
+    def fit(self, x: npt.ArrayLike, y: npt.ArrayLike, restarts: int = 2,
+            optimize: bool = True) -> float:
+        """Hold exactly these data; choose the hyperparameters (unless ``optimize`` is
+        False) from the default start and ``restarts`` random ones. Returns the negative log
+        marginal likelihood of the standardised targets at the chosen hyperparameters."""
+        xs, ys = self._checked_data(x, y)
+        self._x = self._scale(xs)
+        self._set_targets(ys)
+        if optimize and len(ys) > 0:
+            starts = [self._start(None)] + [self._start(self._rng) for _ in range(restarts)]
+            self._params = self._optimise(starts)
+        self._factor()
+        return self._nlml_value()
+
+    def refit(self, restarts: int = 0) -> float:
+        """Choose the hyperparameters again on all the data held, from the current ones (and
+        ``restarts`` random starts); the targets are standardised afresh."""
+        old_scale = self._y_scale
+        self._set_targets(self._y * self._y_scale + self._y_mean)
+        if self.num_points > 0:
+            # The standardisation moved: start from the current variances in target units.
+            current = self._params.copy()
+            current[: NOISE_INDEX + 1] += 2.0 * math.log(old_scale / self._y_scale)
+            starts = [current] + [self._start(self._rng) for _ in range(restarts)]
+            self._params = self._optimise(starts)
+        self._factor()
+        return self._nlml_value()
+
+    def add_data(self, x: npt.ArrayLike, y: npt.ArrayLike) -> None:
+        """Condition on more points with the hyperparameters unchanged: the Cholesky factor
+        grows by a block (O(n^2 m) for m new points, not O((n + m)^3))."""
+        xs, ys = self._checked_data(x, y)
+        if len(ys) == 0:
+            return
+        if self.num_points == 0:
+            self._x = self._scale(xs)
+            self._set_targets(ys)
+            self._factor()
+            return
+        new_x = self._scale(xs)
+        new_y = (ys - self._y_mean) / self._y_scale
+        kernel = self._kernel_params(self._params)
+        diagonal = float(np.exp(self._params[NOISE_INDEX])) + self._jitter
+        cross = self.kernel.covariance(kernel, self._x, new_x)
+        corner = self.kernel.covariance(kernel, new_x, new_x) + diagonal * np.eye(len(ys))
+        self._x = np.vstack([self._x, new_x])
+        self._y = np.concatenate([self._y, new_y])
+        below = solve_triangular(self._chol, cross, lower=True, check_finite=False)
+        try:
+            corner_chol = cholesky(corner - below.T @ below, lower=True, check_finite=False)
+        except LinAlgError:
+            self._factor()  # the appended block is not positive definite: jitter it all
+            return
+        n, m = len(self._chol), len(ys)
+        chol = np.zeros((n + m, n + m))
+        chol[:n, :n] = self._chol
+        chol[n:, :n] = below.T
+        chol[n:, n:] = corner_chol
+        self._chol = chol
+        self._alpha = cho_solve((chol, True), self._y, check_finite=False)
+
+    # --- predictions -----------------------------------------------------------------
+    def predict(self, x: npt.ArrayLike, return_var: bool = True, include_noise: bool = False
+                ) -> tuple[FloatArray, FloatArray]:
+        """Posterior mean and variance (of the latent function; with the observation noise
+        if ``include_noise``) at the rows of x, in target units. Without ``return_var`` the
+        variance is an empty array (the mean alone costs O(n) per point, the variance O(n^2)).
+        """
+        points = self._checked_points(x)
+        mean, var = self._predict_standardised(self._scale(points), return_var)
+        mean = mean * self._y_scale + self._y_mean
+        if not return_var:
+            return mean, np.empty(0)
+        if include_noise:
+            var = var + float(np.exp(self._params[NOISE_INDEX]))
+        return mean, var * self._y_scale**2
+
+    def uncertainty(self, x: npt.ArrayLike) -> FloatArray:
+        """How unknown the target is at the rows of x, in [0, 1]: the posterior variance of
+        the latent function over the prior variance v0 of its correlated part, clipped. With
+        no data (or far from it) this is 1; at a training point with small noise it is ~0.
+        The constant part b is left out of the denominator because any data pin it down: with
+        it, far from the data the ratio would settle at v0 / (v0 + b) instead of 1."""
+        points = self._checked_points(x)
+        _, var = self._predict_standardised(self._scale(points), True)
+        return np.clip(var / float(np.exp(self._params[0])), 0.0, 1.0)
+
+    # --- the objective ---------------------------------------------------------------
+    def neg_log_marginal_likelihood(self, params: Sequence[float] | FloatArray
+                                    ) -> tuple[float, FloatArray]:
+        """-log p(y | X, params) of the held (scaled, standardised) data and its gradient in
+        the log-space ``params``."""
+        theta = self._checked(params)
+        n = self.num_points
+        if n == 0:
+            return 0.0, np.zeros(self.num_params)
+        kernel = self._kernel_params(theta)
+        noise = float(np.exp(theta[NOISE_INDEX]))
+        correlated = self.kernel.correlated_part(kernel, self._x)
+        k = correlated + float(np.exp(kernel[1])) + noise * np.eye(n)
+        chol, _ = cholesky_with_jitter(k)
+        alpha = cho_solve((chol, True), self._y, check_finite=False)
+        value = (0.5 * float(self._y @ alpha) + float(np.sum(np.log(np.diag(chol))))
+                 + 0.5 * n * math.log(2.0 * math.pi))
+        # dNLML/dK = 1/2 (K^-1 - alpha alpha^T)
+        inverse = cholesky_inverse(chol)
+        d_k = 0.5 * (inverse - np.outer(alpha, alpha))
+        grad_kernel = self.kernel.gradient(kernel, self._x, correlated, d_k)
+        grad_noise = noise * float(np.trace(d_k))
+        grad = np.insert(grad_kernel, NOISE_INDEX, grad_noise)
+        return value, grad
+
+    # --- internals -------------------------------------------------------------------
+    def _optimise(self, starts: list[FloatArray]) -> FloatArray:
+        bounds = self.bounds()
+        lower = np.array([b[0] for b in bounds])
+        upper = np.array([b[1] for b in bounds])
+        best: tuple[float, FloatArray] | None = None
+        failures: list[str] = []
+        for start in starts:
+            try:
+                result = minimize(self.neg_log_marginal_likelihood,
+                                  np.clip(start, lower, upper), jac=True, method="L-BFGS-B",
+                                  bounds=bounds, options={"maxiter": self.max_iter})
+            except GPNumericalError as error:
+                failures.append(str(error))
+                continue
+            value = float(result.fun)
+            if np.isfinite(value) and (best is None or value < best[0]):
+                best = (value, np.asarray(result.x, dtype=np.float64))
+        if best is None:
+            raise GPNumericalError(f"no hyperparameter search of {len(starts)} succeeded on "
+                                   f"{self.num_points} points: {'; '.join(failures)}")
+        return best[1]
+
+    def _factor(self) -> None:
+        """Factor K + sigma^2 I of the held data at the current hyperparameters."""
+        if self.num_points == 0:
+            self._chol, self._alpha, self._jitter = np.empty((0, 0)), np.empty(0), 0.0
+            return
+        kernel = self._kernel_params(self._params)
+        noise = float(np.exp(self._params[NOISE_INDEX]))
+        k = self.kernel.covariance(kernel, self._x, self._x) + noise * np.eye(self.num_points)
+        self._chol, self._jitter = cholesky_with_jitter(k)
+        self._alpha = cho_solve((self._chol, True), self._y, check_finite=False)
+
+    def _nlml_value(self) -> float:
+        if self.num_points == 0:
+            return 0.0
+        return (0.5 * float(self._y @ self._alpha) + float(np.sum(np.log(np.diag(self._chol))))
+                + 0.5 * self.num_points * math.log(2.0 * math.pi))
+
+    def _predict_standardised(self, points: FloatArray, return_var: bool
+                              ) -> tuple[FloatArray, FloatArray]:
+        kernel = self._kernel_params(self._params)
+        prior = self.kernel.prior_variance(kernel)
+        m, n = len(points), self.num_points
+        if n == 0:
+            return np.zeros(m), np.full(m, prior)
+        mean = np.empty(m)
+        var = np.empty(m if return_var else 0)
+        rows = max(1, PREDICT_CELLS // n)
+        for start in range(0, m, rows):
+            block = slice(start, min(m, start + rows))
+            cross = self.kernel.covariance(kernel, points[block], self._x)
+            mean[block] = cross @ self._alpha
+            if return_var:
+                solved = solve_triangular(self._chol, cross.T, lower=True, check_finite=False)
+                var[block] = np.maximum(prior - np.einsum("ij,ij->j", solved, solved), 0.0)
+        return mean, var
+
+    def _start(self, rng: np.random.Generator | None) -> FloatArray:
+        kernel = self.kernel.start(rng)
+        log_noise = START_LOG_NOISE if rng is None else rng.uniform(math.log(1e-5),
+                                                                   math.log(1e-1))
+        return np.insert(kernel, NOISE_INDEX, max(log_noise, math.log(self.min_noise)))
+
+    def _kernel_params(self, params: FloatArray) -> FloatArray:
+        return np.delete(params, NOISE_INDEX)
+
+    def _set_targets(self, y: FloatArray) -> None:
+        self._y_mean = float(np.mean(y)) if len(y) else 0.0
+        spread = float(np.std(y)) if len(y) > 1 else 0.0
+        # Constant targets keep unit scale: dividing by ~0 would blow up the noise floor.
+        self._y_scale = spread if spread > 1e-12 * max(1.0, abs(self._y_mean)) else 1.0
+        self._y = (y - self._y_mean) / self._y_scale
+
+    def _scale(self, x: FloatArray) -> FloatArray:
+        return (x - self.lows) / (self.highs - self.lows)
+
+    def _checked(self, params: Sequence[float] | FloatArray) -> FloatArray:
+        theta = np.asarray(params, dtype=np.float64)
+        if theta.shape != (self.num_params,):
+            raise ValueError(f"a {self.kind} GP over {self.dim} inputs takes {self.num_params} "
+                             f"parameters, got shape {theta.shape}")
+        if not np.all(np.isfinite(theta)):
+            raise ValueError(f"hyperparameters must be finite, got {theta.tolist()}")
+        return theta
+
+    def _checked_points(self, x: npt.ArrayLike) -> FloatArray:
+        points = np.asarray(x, dtype=np.float64)
+        if points.ndim == 1 and self.dim == 1:
+            points = points[:, None]
+        if points.ndim != 2 or points.shape[1] != self.dim:
+            raise ValueError(f"inputs must be an (n, {self.dim}) array, got shape {points.shape}")
+        if not np.all(np.isfinite(points)):
+            raise ValueError("inputs must be finite")
+        return points
+
+    def _checked_data(self, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        points = self._checked_points(x)
+        targets = np.asarray(y, dtype=np.float64).ravel()
+        if len(targets) != len(points):
+            raise ValueError(f"{len(points)} inputs but {len(targets)} targets")
+        if not np.all(np.isfinite(targets)):
+            raise ValueError("targets must be finite")
+        return points, targets
+
+
+def cholesky_inverse(chol: FloatArray) -> FloatArray:
+    """(L L^T)^-1 from the lower factor L (LAPACK potri fills one triangle; mirrored)."""
+    if len(chol) <= SMALL_INVERSE:
+        return np.asarray(cho_solve((chol, True), np.eye(len(chol)), check_finite=False),
+                          dtype=np.float64)
+    inverse, info = dpotri(chol, lower=1)
+    if info != 0:
+        raise GPNumericalError(f"inverting the factored covariance failed (LAPACK info {info})")
+    lower = np.tril(inverse)
+    return np.asarray(lower + np.tril(lower, -1).T, dtype=np.float64)
