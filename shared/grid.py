@@ -24,7 +24,10 @@ from shared.description import EnvSpec
 # point, and N values per action.
 MAX_GRID_DIM = 16
 MAX_GRID_NODES = 50_000_000
-DEFAULT_MAX_NODES = 50_625  # 15**4
+# 15**4: on 4-D dynamics one planner sweep of this grid takes 25-125 ms with 3 actions and
+# 90-170 ms with 9 on a loaded 2-core machine (benchmarks/grid_vi_time.py), about one
+# control period; 20**4 takes 3 to 4 times as long.
+DEFAULT_MAX_NODES = 50_625
 # A point this close to a node (in units of the node spacing) is that node: the weights are
 # then exactly 0 and 1, so values at the nodes come back unchanged despite rounding in x.
 _SNAP = 1e-9
