@@ -54,6 +54,7 @@ class BuiltinEnv(Environment):
         self._rng = np.random.default_rng(seed)
         self._started = False
         self._done = False
+        self._steps = 0
 
     @property
     def spec(self) -> EnvSpec:
@@ -72,6 +73,13 @@ class BuiltinEnv(Environment):
     def _begin_episode(self) -> None:
         self._started = True
         self._done = False
+        self._steps = 0
+
+    def _time_up(self, cap: int) -> bool:
+        """Count a step; True once ``cap`` steps (0: no cap) have been taken in this
+        episode: an env's own time limit, reported as ``truncated``, not ``terminated``."""
+        self._steps += 1
+        return 0 < cap <= self._steps
 
     @property
     def _step_name(self) -> str:

@@ -9,6 +9,8 @@ wall zeroes v. Reward -1 per step, 0 and terminal when p >= 0.6. Start uniform o
 [-1.2, 0.6) x [-0.07, 0.07], for the deterministic variant too (only the moves lose their
 noise, as in Taxi).
 
+The reward and termination are declared as the env's ``reward_model`` (without a delay).
+
 ``delay d``: the agent observes the state from d steps ago (the first d observations of an
 episode repeat the start state). The car itself is not delayed: the episode ends, with
 reward 0, on the step the true car reaches the goal, even though that step's observation
@@ -24,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from services.env.base import BuiltinEnv
-from shared.description import EnvSpec, FeatureSpec
+from shared.description import EnvSpec, FeatureSpec, RewardModel
 from shared.transition import Transition
 
 ACTION_NAMES = ("left", "none", "right")
@@ -34,6 +36,7 @@ GOAL = 0.6
 POWER = 0.001
 GRAVITY = 0.0025
 NOISE = 0.5  # half-width of the uniform action noise
+REWARD_MODEL = RewardModel(reward="where(y[0] >= 0.6, 0, -1)", terminal="y[0] >= 0.6")
 
 
 def car_step(pos: float, vel: float, push: float) -> tuple[float, float]:
@@ -68,6 +71,9 @@ class MountainCar(BuiltinEnv):
             # looks stochastic from what the agent sees.
             stochastic=self.stochastic or self.delay > 0,
             episodic=True,
+            # Delayed, the observed next state is not where the car is: the reward no
+            # longer follows from the observed transition.
+            reward_model=None if self.delay else REWARD_MODEL,
         )
         super().__init__(spec, seed)
         self._pos = self._vel = 0.0

@@ -10,13 +10,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from services.env.acrobot import Acrobot
 from services.env.base import Environment
+from services.env.bicycle import Bicycle
 from services.env.cartpole import CartPole
 from services.env.carvel import CarVelocity
 from services.env.fourrooms import FourRooms
 from services.env.fuelworld import FuelWorld
 from services.env.lightworld import LightWorld
 from services.env.mountaincar import MountainCar
+from services.env.pendulum import MAX_STEPS as PENDULUM_MAX_STEPS
+from services.env.pendulum import Pendulum
 from services.env.puddleworld import PuddleWorld
 from services.env.taxi import Taxi
 from services.env.tworooms import TwoRooms
@@ -113,6 +117,26 @@ def _make_puddleworld(opts: dict[str, Any], seed: int | None) -> Environment:
     return PuddleWorld(stochastic=_stochastic(opts), seed=seed)
 
 
+def _make_pendulum(opts: dict[str, Any], seed: int | None) -> Environment:
+    return Pendulum(stochastic=_stochastic(opts),
+                    max_steps=opts.get("max_steps", PENDULUM_MAX_STEPS), seed=seed)
+
+
+def _make_acrobot(opts: dict[str, Any], seed: int | None) -> Environment:
+    # The acrobot has no noise: ``deterministic`` is accepted for uniformity only.
+    return Acrobot(max_steps=opts.get("max_steps", 0), seed=seed)
+
+
+def _make_bicycle(opts: dict[str, Any], seed: int | None) -> Environment:
+    return Bicycle(stochastic=_stochastic(opts), all_actions=opts.get("all_actions", False),
+                   max_steps=opts.get("max_steps", 0), seed=seed)
+
+
+def _max_steps(default: int) -> Option:
+    return Option(int, f"the env ends an episode as truncated after this many steps (0: "
+                       f"never; default {default}); the run's --max-steps applies on top")
+
+
 def _deterministic(what: str) -> Option:
     return Option(bool, f"no noise: {what}")
 
@@ -177,6 +201,32 @@ _REGISTRY: dict[str, tuple[Factory, dict[str, Option]]] = {
     "puddleworld": (
         _make_puddleworld,
         {"deterministic": _deterministic("moves are exactly 0.05, without Gaussian noise")},
+    ),
+    "pendulum": (
+        _make_pendulum,
+        {
+            "deterministic": _deterministic("the force is exactly -50, 0 or +50 N"),
+            "max_steps": _max_steps(PENDULUM_MAX_STEPS),
+        },
+    ),
+    "acrobot": (
+        _make_acrobot,
+        {
+            "deterministic": Option(bool, "accepted for uniformity; the acrobot has no "
+                                          "noise either way"),
+            "max_steps": _max_steps(0),
+        },
+    ),
+    "bicycle": (
+        _make_bicycle,
+        {
+            "deterministic": _deterministic("the weight shift is exactly -0.02, 0 or "
+                                            "+0.02 m"),
+            "all_actions": Option(bool, "Randlov & Alstrom's nine actions (every torque "
+                                        "with every shift) instead of Lagoudakis & "
+                                        "Parr's five (one at a time)"),
+            "max_steps": _max_steps(0),
+        },
     ),
 }
 

@@ -143,3 +143,23 @@ def test_random_walk_stays_in_spec() -> None:
             assert env.spec.state_problem(s) is None and r in (-1.0, 0.0)
             if term:
                 env.reset()
+
+
+def test_reward_model_matches_the_real_rewards() -> None:
+    env = MountainCar(seed=3)
+    rng = np.random.default_rng(0)
+    xs, acts, ys, rewards, ends = [], [], [], [], []
+    for _ in range(3000):
+        s = np.array([rng.uniform(0.4, 0.6 - 1e-9), rng.uniform(-0.07, 0.07)])
+        env.set_state(s)
+        a = int(rng.integers(3))
+        s2, r, term, _, _ = env.step(a)
+        for v, store in ((s, xs), (a, acts), (s2, ys), (r, rewards), (term, ends)):
+            store.append(v)
+    model = env.spec.reward_model
+    assert model is not None
+    reward, terminal = model.evaluate(np.array(xs), np.array(acts), np.array(ys))
+    assert 100 < sum(ends) < 2900
+    assert np.array_equal(reward, rewards) and np.array_equal(terminal, np.array(ends, float))
+    # delayed, the observed transition does not say where the car is
+    assert MountainCar(delay=2, seed=0).spec.reward_model is None
