@@ -124,6 +124,7 @@ class LocalRun:
         model-free learner) would publish them."""
         started = time.perf_counter()
         root = np.asarray(obs.state, dtype=np.float64)
+        grid = None
         if self.planner is None:
             states, q = root[None, :], self.learner.q_values(root[None, :])
             full = False
@@ -139,11 +140,11 @@ class LocalRun:
             if rows is None:
                 self.seconds["plan"] += time.perf_counter() - started
                 return
-            states, q, full = rows.states, rows.q, rows.full
+            states, q, full, grid = rows.states, rows.q, rows.full, rows.grid
         self.table.merge(Policy(run=self.config.run.name, planner_id="local",
                                 version=self.counts["plans"], model_version=self.version,
                                 root_seq=obs.seq, rollouts=self.config.actor.rollouts or 1,
-                                complete=True, full=full, states=states, q=q))
+                                complete=True, full=full, states=states, q=q, grid=grid))
         self.seconds["plan"] += time.perf_counter() - started
 
     def _choose(self, obs: Observation) -> int:

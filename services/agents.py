@@ -20,12 +20,14 @@ from services.learner.boss import BOSSAgent
 from services.learner.doormax import DoormaxAgent
 from services.learner.dyna import DynaAgent
 from services.learner.factored_rmax import FactoredRMaxAgent
+from services.learner.gp_learner import GPModelLearner
 from services.learner.met_rmax import MetRMaxAgent
 from services.learner.qlearning import QLearningAgent
 from services.learner.rmax import RMaxAgent
 from services.learner.sarsa import SarsaLambdaAgent
 from services.learner.texplore_agent import TexploreAgent
 from services.planner.forest_table import check_tabulable
+from services.planner.gridvi_core import GridVICore
 from services.planner.uct_core import UCTCore
 from services.planner.vi_core import ValueIterationCore
 from shared.config import Config, LearnerConfig, PlannerConfig
@@ -74,6 +76,8 @@ AGENTS: dict[str, Agent] = {a.name: a for a in (
           BOSSAgent, ValueIterationCore),
     Agent("bayes-dp", "Bayesian DP: one model sampled from sparse Dirichlet posteriors per "
           "episode, acted on greedily; value iteration", BayesDPAgent, ValueIterationCore),
+    Agent("gp-rmax", "GP-RMAX: a Gaussian process per feature and action (ARD), optimistic "
+          "where uncertain; value iteration on a grid", GPModelLearner, GridVICore),
 )}
 
 # Every planner any agent uses, by name.

@@ -14,6 +14,7 @@ import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, model_validator
 
 from shared.description import EnvSpec
+from shared.grid import Grid
 
 SCHEMA_VERSION = 1
 
@@ -187,12 +188,25 @@ class Policy(Message):
     full: bool = False
     states: NDArray
     q: NDArray
+    # A grid policy (``Grid.to_dict()``): q holds one row per grid node in C order and the
+    # receiver interpolates it at any state; states then has no rows.
+    grid: dict[str, Any] | None = None
     t: FiniteFloat = 0.0
 
     @model_validator(mode="after")
     def _shapes(self) -> Policy:
         if self.states.ndim != 2 or self.q.ndim != 2:
             raise ValueError("states and q must be 2-D")
+        if self.grid is not None:
+            grid = Grid.from_dict(self.grid)
+            if self.states.shape[0] != 0:
+                raise ValueError("a grid policy lists no states")
+            if self.q.shape[0] != grid.size:
+                raise ValueError(f"a grid of {grid.size} nodes but {self.q.shape[0]} rows of "
+                                 "action values")
+            if self.states.shape[1] != grid.dim:
+                raise ValueError(f"a {grid.dim}-D grid for {self.states.shape[1]}-D states")
+            return self
         if self.states.shape[0] != self.q.shape[0]:
             raise ValueError(
                 f"{self.states.shape[0]} states but {self.q.shape[0]} rows of action values"

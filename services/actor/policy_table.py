@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.grid import Grid
 from shared.messages import Policy
 from shared.snapshots.tabular import state_key
 
@@ -60,8 +61,26 @@ class Row:
         return self.origin.received
 
 
+@dataclass(slots=True, frozen=True)
+class GridValues:
+    """A grid policy: action values per node, interpolated at the state looked up."""
+
+    grid: Grid
+    q: np.ndarray
+    origin: Origin
+
+    def row(self, state: np.ndarray | list[float]) -> Row | None:
+        x = np.asarray(state, dtype=np.float64)
+        if x.shape != (self.grid.dim,) or not np.all(np.isfinite(x)):
+            return None
+        return Row(self.grid.interpolate(self.q, x)[0], self.origin)
+
+
 class PolicyTable:
     """Newest row per state. A ``full`` message replaces the table; others merge.
+
+    A grid policy (a message with ``grid``) answers every state its rows do not: its values
+    interpolated at the state. A newer grid replaces an older one.
 
     A late joiner asks the planners for their newest messages (``backfill``). The replies
     travel another path than the live messages, so one can arrive after a newer live
@@ -77,6 +96,7 @@ class PolicyTable:
         self.received_at = 0.0
         self._newest_live: dict[str, int] = {}  # per planner
         self.stale_replies = 0
+        self.grid: GridValues | None = None
         self._merging = threading.Lock()  # a backfill and a live message may merge at once
 
     def merge(self, msg: Policy, backfill: bool = False) -> None:
@@ -90,6 +110,9 @@ class PolicyTable:
                         msg.rollouts, msg.complete, now)
         # One conversion per message, not per row: at 100 Hz the planner sends about as
         # many messages as the actor ticks, each with dozens of rows.
+        if msg.grid is not None:
+            self._merge_grid(msg, origin, stale, backfill, now)
+            return
         fresh: dict[bytes, Row] = {}
         if len(msg.states):
             states = np.asarray(msg.states, dtype=np.float64).reshape(len(msg.states), -1)
@@ -111,5 +134,25 @@ class PolicyTable:
         self.newest_version = max(self.newest_version, msg.version)
         self.received_at = now
 
+    def _merge_grid(self, msg: Policy, origin: Origin, stale: bool, backfill: bool,
+                    now: float) -> None:
+        if stale:
+            self.stale_replies += 1
+            if self.grid is None:  # better than no values at all
+                self.grid = GridValues(Grid.from_dict(msg.grid or {}), msg.q, origin)
+            return
+        if not backfill:
+            self._newest_live[msg.planner_id] = msg.version
+        grid = GridValues(Grid.from_dict(msg.grid or {}), np.asarray(msg.q, dtype=np.float64),
+                          origin)
+        if msg.full:
+            self.rows = {}  # rows of an older solve would shadow the new values
+        self.grid = grid
+        self.newest_version = max(self.newest_version, msg.version)
+        self.received_at = now
+
     def lookup(self, state: np.ndarray | list[float]) -> Row | None:
-        return self.rows.get(state_key(state))
+        row = self.rows.get(state_key(state))
+        if row is None and self.grid is not None:
+            return self.grid.row(state)
+        return row

@@ -20,6 +20,7 @@ class PolicyRows:
     full: bool
     complete: bool
     rollouts: int
+    grid: dict[str, Any] | None = None  # q per node of this grid (``Grid.to_dict()``)
 
 
 class PlannerCore(Protocol):

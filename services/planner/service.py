@@ -188,7 +188,7 @@ class PlannerService:
                 run=self.run_name, planner_id=self.cfg.id, version=self.version,
                 model_version=self.model_version, experience_seq=experience_seq,
                 root_seq=root_seq, rollouts=rows.rollouts, complete=rows.complete,
-                full=rows.full, states=rows.states, q=rows.q, t=time.time(),
+                full=rows.full, states=rows.states, q=rows.q, grid=rows.grid, t=time.time(),
             )
             # Kept for late joiners before it goes out, so no query is answered with less
             # than what was already sent.

@@ -1,0 +1,237 @@
+"""GP-RMAX's model learner (Jung & Stone 2010): one Gaussian process per (state variable,
+action), written out on the planner's grid.
+
+Each process regresses one feature's change over one action's experiences (the prior mean
+is then "nothing moves", which is what an unexplored pair should predict) with a
+covariance chosen by ``kernel``: isotropic, ARD (one length-scale per input, so an input
+the change does not depend on gets a long one and stops making the model uncertain) or
+low rank plus diagonal. The model published is the processes' predictions at every grid
+node: the mean next state, and the uncertainty c in [0, 1] where the planner blends toward
+V_MAX (``exploration``): the processes' normalised posterior variance (the largest over the
+features), a grid cell's visit count (known after ``known_count`` visits), or none.
+
+The reward and the end: an env that declares them (``reward_model`` in its description)
+has them evaluated at the predicted next state; otherwise they are learned by the same
+machinery (one process each per action, over the state).
+
+Cost. A prediction at N nodes costs O(N n^2) for n training points, so each action keeps
+at most ``max_points`` (beyond, the oldest goes) and an experience the processes already
+predict (error within ``skip_error`` of the feature's range and uncertainty below
+``skip_uncertainty``) is not added; hyperparameters are chosen again when an action's
+points reach 8, 16, 32, ... and every ``refit_every`` points after that. Only the
+experienced action's predictions are recomputed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from services.learner.gp.regression import GaussianProcess
+from shared.description import EnvSpec
+from shared.grid import Grid
+from shared.options import option
+from shared.snapshots.grid_model import GridModel
+from shared.transition import Transition
+
+# Default node budget per state dimension count: a 2-D task gets 50 x 50; beyond, 10,000
+# nodes (10^4 in 4-D), where a full solve still takes well under a second here.
+DEFAULT_NODES_2D = 2_500
+DEFAULT_NODES = 10_000
+FIRST_REFIT = 8  # hyperparameters chosen at 8, 16, 32, ... points
+
+
+@dataclass(frozen=True)
+class GPOptions:
+    """GP-RMAX's learner (learner.options)."""
+
+    kernel: Literal["isotropic", "ard", "lowrank"] = option(
+        "ard", "covariance: one length-scale (isotropic), one per input (ard), or low rank "
+               "plus diagonal (lowrank)")
+    rank: int = option(1, "lowrank: the rank of the correlated part", ge=1)
+    exploration: Literal["gp", "grid", "none"] = option(
+        "gp", "where the planner is optimistic: the processes' variance (gp), grid cells "
+              "visited fewer than known_count times (grid), nowhere (none)")
+    known_count: int = option(1, "grid exploration: visits of a cell and action that make "
+                                 "it known", ge=1)
+    grid_nodes: int | None = option(None, "the planning grid's node budget (auto: 2,500 "
+                                          "for 2 features or fewer, else 10,000)", ge=2)
+    max_points: int = option(300, "training points kept per action (the oldest go first)",
+                             ge=4)
+    refit_every: int = option(100, "hyperparameters chosen again after this many new points "
+                                   "(and at 8, 16, 32, ... before)", ge=1)
+    restarts: int = option(1, "random restarts of each hyperparameter fit", ge=0)
+    skip_error: float = option(0.01, "an experience predicted within this share of each "
+                                     "feature's range (and certain) is not added", ge=0)
+    skip_uncertainty: float = option(0.05, "the uncertainty below which a well-predicted "
+                                           "experience is not added", ge=0, le=1)
+
+
+class GPModelLearner:
+    """GP-RMAX's learner behind the learner service's interface: its model goes to the grid
+    value-iteration planner."""
+
+    name = "gp"
+    model_kind: ClassVar[str] = "grid"
+    Options: ClassVar[type] = GPOptions
+
+    def __init__(self, spec: EnvSpec, options: GPOptions, seed: int = 0) -> None:
+        self.check_env(spec, options)
+        self.spec = spec
+        self.options = options
+        budget = options.grid_nodes or (DEFAULT_NODES_2D if spec.dim <= 2 else DEFAULT_NODES)
+        self.grid = Grid.for_spec(spec, budget)
+        self.nodes = self.grid.nodes()
+        self.lows = np.array([f.min for f in spec.features], dtype=np.float64)
+        self.highs = np.array([f.max for f in spec.features], dtype=np.float64)
+        self.span = np.where(self.highs > self.lows, self.highs - self.lows, 1.0)
+        na, d = spec.num_actions, spec.dim
+        self.learn_reward = spec.reward_model is None
+        # Per action: the state features' processes, then (without a declared reward) the
+        # reward's and the end's.
+        outputs = d + (2 if self.learn_reward else 0)
+        box_lo = np.where(self.highs > self.lows, self.lows, self.lows - 0.5)
+        box_hi = np.where(self.highs > self.lows, self.highs, self.highs + 0.5)
+        self.processes = [[GaussianProcess(options.kernel, d, box_lo, box_hi,
+                                           rank=min(options.rank, d),
+                                           seed=seed * 1_000 + a * 37 + i)
+                           for i in range(outputs)] for a in range(na)]
+        self.inputs: list[list[np.ndarray]] = [[] for _ in range(na)]
+        self.targets: list[list[np.ndarray]] = [[] for _ in range(na)]
+        self._next_refit = [FIRST_REFIT] * na
+        self.cell_counts = np.zeros((self.grid.size, na), dtype=np.int64)
+        n = self.grid.size
+        self.next_states = np.repeat(self.nodes[:, None, :], na, axis=1)
+        self.reward = np.full((n, na), float(spec.reward_max))
+        self.terminal = np.zeros((n, na))
+        self.gp_uncertainty = np.ones((n, na))
+        self.experiences = 0
+        self.skipped = 0
+        self.refits = 0
+        self._stale: set[int] = set(range(na))
+        self._refresh()
+
+    @staticmethod
+    def check_env(spec: EnvSpec, options: GPOptions) -> None:
+        """A GP over a feature needs a range to scale it by."""
+        for f in spec.features:
+            if not (math.isfinite(f.min) and math.isfinite(f.max)):
+                raise ValueError(f"feature {f.name!r} has no finite range; the grid and the "
+                                 "Gaussian processes need one for every feature")
+
+    # -- learning --------------------------------------------------------------------------
+
+    def absorb(self, batch: list[Transition]) -> bool:
+        for t in batch:
+            self._add(t)
+        changed = bool(self._stale)
+        self._refresh()
+        return changed
+
+    def _add(self, t: Transition) -> None:
+        a = int(t.a)
+        x = np.asarray(t.s, dtype=np.float64)
+        y = np.asarray(t.s2, dtype=np.float64)
+        self.experiences += 1
+        node = self._nearest_node(x)
+        if self.cell_counts[node, a] < self.options.known_count:
+            self._stale.add(a)  # grid exploration's uncertainty changes there
+        self.cell_counts[node, a] += 1
+        target = np.clip(y, self.lows, self.highs) - x
+        if self.learn_reward:
+            target = np.concatenate([target, [float(t.r), 1.0 if t.terminal else 0.0]])
+        if self._predicted(a, x, target):
+            self.skipped += 1
+            return
+        self.inputs[a].append(x)
+        self.targets[a].append(target)
+        dropped = len(self.inputs[a]) > self.options.max_points
+        if dropped:
+            del self.inputs[a][0], self.targets[a][0]
+        count = len(self.inputs[a])
+        refit = count >= self._next_refit[a]
+        if refit:
+            self._next_refit[a] = (count * 2 if count * 2 <= self.options.refit_every
+                                   else count + self.options.refit_every)
+            self.refits += 1
+        xs, ys = np.array(self.inputs[a]), np.array(self.targets[a])
+        for i, gp in enumerate(self.processes[a]):
+            if refit or dropped or gp.num_points == 0:
+                gp.fit(xs, ys[:, i], restarts=self.options.restarts, optimize=refit)
+            else:
+                gp.add_data(x[None, :], target[i:i + 1])
+        self._stale.add(a)
+
+    def _predicted(self, a: int, x: np.ndarray, target: np.ndarray) -> bool:
+        """True when action ``a``'s processes already predict this experience, certainly."""
+        if len(self.inputs[a]) < FIRST_REFIT:
+            return False
+        scale = np.concatenate([self.span, [self._reward_span(), 1.0]]) \
+            if self.learn_reward else self.span
+        for i, gp in enumerate(self.processes[a]):
+            mean, _ = gp.predict(x[None, :], return_var=False)
+            if abs(float(mean[0]) - float(target[i])) > self.options.skip_error * scale[i]:
+                return False
+            if float(gp.uncertainty(x[None, :])[0]) > self.options.skip_uncertainty:
+                return False
+        return True
+
+    def _reward_span(self) -> float:
+        span = float(self.spec.reward_max - self.spec.reward_min)
+        return span if span > 0 else 1.0
+
+    def _nearest_node(self, x: np.ndarray) -> int:
+        idx, w = self.grid.corners(x)
+        return int(idx[0, int(np.argmax(w[0]))])
+
+    # -- the model on the grid ------------------------------------------------------------
+
+    def _refresh(self) -> None:
+        d = self.spec.dim
+        for a in sorted(self._stale):
+            gps = self.processes[a]
+            if gps[0].num_points == 0:
+                continue  # the prior: nothing moves, everything uncertain
+            change = np.stack([gps[i].predict(self.nodes, return_var=False)[0]
+                               for i in range(d)], axis=1)
+            self.next_states[:, a, :] = np.clip(self.nodes + change, self.lows, self.highs)
+            self.gp_uncertainty[:, a] = np.max(
+                np.stack([gp.uncertainty(self.nodes) for gp in gps], axis=1), axis=1)
+            if self.learn_reward:
+                self.reward[:, a] = np.clip(gps[d].predict(self.nodes, return_var=False)[0],
+                                            self.spec.reward_min, self.spec.reward_max)
+                self.terminal[:, a] = np.clip(
+                    gps[d + 1].predict(self.nodes, return_var=False)[0], 0.0, 1.0)
+        if not self.learn_reward and self._stale:
+            model = self.spec.reward_model
+            assert model is not None
+            na = self.spec.num_actions
+            x = np.repeat(self.nodes, na, axis=0)
+            acts = np.tile(np.arange(na), self.grid.size)
+            y = self.next_states.reshape(-1, d)
+            r, p_end = model.evaluate(x, acts, y)
+            self.reward = np.asarray(r, dtype=np.float64).reshape(self.grid.size, na)
+            self.terminal = np.clip(np.asarray(p_end, dtype=np.float64), 0, 1).reshape(
+                self.grid.size, na)
+        self._stale.clear()
+
+    def uncertainty(self) -> np.ndarray:
+        """(N, A) in [0, 1]: how unknown each node's pair is, by ``exploration``."""
+        kind = self.options.exploration
+        if kind == "none":
+            return np.zeros_like(self.gp_uncertainty)
+        if kind == "grid":
+            return (self.cell_counts < self.options.known_count).astype(np.float64)
+        return self.gp_uncertainty.copy()
+
+    def snapshot(self) -> dict[str, Any]:
+        return GridModel(self.grid, self.next_states, self.reward, self.terminal,
+                         self.uncertainty()).to_dict()
+
+    def length_scales(self, action: int) -> np.ndarray:
+        """(outputs, D) each process's per-input length-scale (a share of the input's range),
+        for the ARD figure."""
+        return np.stack([gp.length_scales() for gp in self.processes[action]])
