@@ -283,7 +283,7 @@ class ActorLoop:
         compiling) should not make the first actions fallbacks. Never called again."""
         give_up = time.monotonic() + self.cfg.wait_for_policy_s
         with self._cond:
-            while not self.table.rows and not self.stop.is_set():
+            while self.table.empty and not self.stop.is_set():
                 remaining = give_up - time.monotonic()
                 if remaining <= 0:
                     return False

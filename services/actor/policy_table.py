@@ -145,11 +145,20 @@ class PolicyTable:
             self._newest_live[msg.planner_id] = msg.version
         grid = GridValues(Grid.from_dict(msg.grid or {}), np.asarray(msg.q, dtype=np.float64),
                           origin)
+        if self.grid is None:
+            # The first interpolation compiles (or loads) the grid's kernels: hundreds of
+            # milliseconds, which belong here, before control starts, not in a tick.
+            grid.row(grid.grid.lows)
         if msg.full:
             self.rows = {}  # rows of an older solve would shadow the new values
         self.grid = grid
         self.newest_version = max(self.newest_version, msg.version)
         self.received_at = now
+
+    @property
+    def empty(self) -> bool:
+        """No values for any state yet (no rows and no grid)."""
+        return not self.rows and self.grid is None
 
     def lookup(self, state: np.ndarray | list[float]) -> Row | None:
         row = self.rows.get(state_key(state))
