@@ -35,6 +35,7 @@ from rtmba.plots import plot_all
 from rtmba.reference import load_reference, reference_table
 from rtmba.runs import Run, read_episode_rows, run_mode, run_variant, write_results
 from rtmba.summary import parse_windows, write_summary
+from rtmba.variants import parse_variant
 
 REPO = Path(__file__).resolve().parents[1]
 POLL_S = 0.25
@@ -120,7 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rtmba experiment",
         description="Run agents x envs x seeds (each an `rtmba run`), resumable; write "
                     "results.csv, summary.md and learning-curve PNGs.")
-    p.add_argument("--agents", type=_names, required=True, help="comma list, e.g. rmax,texplore")
+    p.add_argument("--agents", type=_names, required=True, help="comma list, e.g. rmax,texplore; a variant sets options: "
+                   "gp-rmax:exploration=none (learner's, then planner's; learner.KEY or "
+                   "planner.KEY where both have it)")
     p.add_argument("--envs", type=_names, required=True, help="comma list, e.g. taxi,fuelworld")
     p.add_argument("--seeds", type=parse_seeds, default=[1, 2, 3],
                    help="e.g. 1-5 or 1,2,7 (default 1-3)")
@@ -239,7 +242,8 @@ class Experiment:
 
     def command(self, cell: Cell) -> list[str]:
         a = self.args
-        cmd = [sys.executable, "-m", "rtmba", "run", "--env", cell.env, "--agent", cell.agent,
+        variant = parse_variant(cell.agent)
+        cmd = [sys.executable, "-m", "rtmba", "run", "--env", cell.env, "--agent", variant.agent,
                "--episodes", str(a.episodes), "--seed", str(cell.seed),
                "--run-dir", str(cell.dir), "--name", _bus_name(cell), "--quiet"]
         if cell.port is not None:
@@ -248,7 +252,7 @@ class Experiment:
             cmd += ["--rate", f"{a.rate:g}"]
         else:
             default, per_agent = a.rollouts
-            k = per_agent.get(cell.agent, default)
+            k = per_agent.get(cell.agent, per_agent.get(variant.agent, default))
             if k is not None:
                 cmd += ["--rollouts", str(k)]
         if a.max_steps is not None:
@@ -260,7 +264,7 @@ class Experiment:
                 cmd += ["--env-opt", f"{key}={value}"]
         if a.timeout is not None:
             cmd += ["--timeout", f"{a.timeout:g}"]
-        return cmd + list(a.run_arg)
+        return cmd + variant.run_args() + list(a.run_arg)
 
     # -- running -----------------------------------------------------------------------
 
@@ -494,11 +498,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--retries must be >= 0")
     if args.local and args.rate is not None:
         parser.error("--local runs are budgeted (--rollouts): real time needs the bus")
-    from services.agents import agent  # the registry names every agent
-
     for name in args.agents:
         try:
-            agent(name)
+            parse_variant(name)  # the registry names every agent and checks its options
         except ValueError as exc:
             parser.error(f"--agents: {exc}")
     return Experiment(args).run()
