@@ -121,9 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rtmba experiment",
         description="Run agents x envs x seeds (each an `rtmba run`), resumable; write "
                     "results.csv, summary.md and learning-curve PNGs.")
-    p.add_argument("--agents", type=_names, required=True, help="comma list, e.g. rmax,texplore; a variant sets options: "
-                   "gp-rmax:exploration=none (learner's, then planner's; learner.KEY or "
-                   "planner.KEY where both have it)")
+    p.add_argument("--agents", type=_names, required=True,
+                   help="comma list, e.g. rmax,texplore; a variant sets options: "
+                        "gp-rmax:exploration=none (learner's, then planner's; learner.KEY "
+                        "or planner.KEY where both have it)")
     p.add_argument("--envs", type=_names, required=True, help="comma list, e.g. taxi,fuelworld")
     p.add_argument("--seeds", type=parse_seeds, default=[1, 2, 3],
                    help="e.g. 1-5 or 1,2,7 (default 1-3)")
