@@ -14,8 +14,9 @@ The reward and the end: an env that declares them (``reward_model`` in its descr
 has them evaluated at the predicted next state; otherwise they are learned by the same
 machinery (one process each per action, over the state).
 
-Cost. A prediction at N nodes costs O(N n^2) for n training points, so each action keeps
-at most ``max_points`` (beyond, the oldest goes) and an experience the processes already
+Cost. A prediction at N nodes costs O(N n^2) for n training points; between hyperparameter
+fits one added point moves the nodes' mean and variance in O(N n) (a rank-one update of the
+posterior). Each action keeps at most ``max_points`` (beyond, the oldest goes) and an experience the processes already
 predict (error within ``skip_error`` of the feature's range and uncertainty below
 ``skip_uncertainty``) is not added; hyperparameters are chosen again when an action's
 points reach 8, 16, 32, ... and every ``refit_every`` points after that. Only the
@@ -99,6 +100,9 @@ class GPModelLearner:
                                            rank=min(options.rank, d),
                                            seed=seed * 1_000 + a * 37 + i)
                            for i in range(outputs)] for a in range(na)]
+        # Each process's posterior mean and variance at the nodes (None: to predict afresh).
+        self.node_mean: list[list[np.ndarray | None]] = [[None] * outputs for _ in range(na)]
+        self.node_var: list[list[np.ndarray | None]] = [[None] * outputs for _ in range(na)]
         self.inputs: list[list[np.ndarray]] = [[] for _ in range(na)]
         self.targets: list[list[np.ndarray]] = [[] for _ in range(na)]
         self._next_refit = [FIRST_REFIT] * na
@@ -159,10 +163,16 @@ class GPModelLearner:
             self.refits += 1
         xs, ys = np.array(self.inputs[a]), np.array(self.targets[a])
         for i, gp in enumerate(self.processes[a]):
-            if refit or dropped or gp.num_points == 0:
+            if refit or dropped or gp.num_points == 0 or self.node_var[a][i] is None:
                 gp.fit(xs, ys[:, i], restarts=self.options.restarts, optimize=refit)
+                self.node_mean[a][i] = self.node_var[a][i] = None  # predicted afresh
             else:
-                gp.add_data(x[None, :], target[i:i + 1])
+                # The hyperparameters stay: the nodes' mean and variance follow the one
+                # point in O(N n) rather than a new O(N n^2) prediction.
+                var = self.node_var[a][i]
+                assert var is not None
+                self.node_mean[a][i], self.node_var[a][i] = gp.add_point_tracking(
+                    x, float(target[i]), self.nodes, var)
         self._stale.add(a)
 
     def _predicted(self, a: int, x: np.ndarray, target: np.ndarray) -> bool:
@@ -195,16 +205,19 @@ class GPModelLearner:
             gps = self.processes[a]
             if gps[0].num_points == 0:
                 continue  # the prior: nothing moves, everything uncertain
-            change = np.stack([gps[i].predict(self.nodes, return_var=False)[0]
-                               for i in range(d)], axis=1)
+            for i, gp in enumerate(gps):
+                if self.node_var[a][i] is None:
+                    self.node_mean[a][i], self.node_var[a][i] = gp.predict(self.nodes)
+            mean = [m for m in self.node_mean[a] if m is not None]
+            var = [v for v in self.node_var[a] if v is not None]
+            change = np.stack(mean[:d], axis=1)
             self.next_states[:, a, :] = np.clip(self.nodes + change, self.lows, self.highs)
             self.gp_uncertainty[:, a] = np.max(
-                np.stack([gp.uncertainty(self.nodes) for gp in gps], axis=1), axis=1)
+                np.stack([gp.normalised(v) for gp, v in zip(gps, var, strict=True)], axis=1),
+                axis=1)
             if self.learn_reward:
-                self.reward[:, a] = np.clip(gps[d].predict(self.nodes, return_var=False)[0],
-                                            self.spec.reward_min, self.spec.reward_max)
-                self.terminal[:, a] = np.clip(
-                    gps[d + 1].predict(self.nodes, return_var=False)[0], 0.0, 1.0)
+                self.reward[:, a] = np.clip(mean[d], self.spec.reward_min, self.spec.reward_max)
+                self.terminal[:, a] = np.clip(mean[d + 1], 0.0, 1.0)
         if not self.learn_reward and self._stale:
             model = self.spec.reward_model
             assert model is not None

@@ -219,3 +219,19 @@ def test_constructor_and_inputs_are_checked() -> None:
         gp.fit(np.zeros((3, 2)), [1.0, 2.0])
     with pytest.raises(ValueError, match="takes 5 parameters"):
         gp.set_params([0.0, 0.0])
+
+
+def test_tracked_add_matches_a_fresh_prediction() -> None:
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 1, (25, 2))
+    gp = GaussianProcess("ard", 2, seed=2)
+    gp.fit(x, np.sin(3 * x[:, 0]) + x[:, 1])
+    points = rng.uniform(0, 1, (150, 2))
+    _, var = gp.predict(points)
+    for _ in range(8):
+        new = rng.uniform(0, 1, 2)
+        mean, var = gp.add_point_tracking(new, float(np.sin(3 * new[0]) + new[1]), points, var)
+    fresh_mean, fresh_var = gp.predict(points)
+    assert np.allclose(mean, fresh_mean, atol=1e-10)
+    assert np.allclose(var, fresh_var, atol=1e-10)
+    assert np.allclose(gp.normalised(var), gp.uncertainty(points), atol=1e-10)

@@ -213,6 +213,42 @@ class GaussianProcess:
         self._chol = chol
         self._alpha = cho_solve((chol, True), self._y, check_finite=False)
 
+    def add_point_tracking(self, x: npt.ArrayLike, y: float, points: FloatArray,
+                           variance: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``add_data`` of one point, returning the new posterior mean and variance (target
+        units, latent) at ``points`` given their ``variance`` before it: the variance drops
+        by cov(p, x)^2 / (var(x) + noise) with the hyperparameters fixed, so the update
+        costs one cross-covariance, O(m n), not the O(m n^2) of ``predict``."""
+        xs = self._checked_points(np.asarray(x, dtype=np.float64).reshape(1, -1))
+        pts = self._scale(self._checked_points(points))
+        scale2 = self._y_scale**2
+        kernel = self._kernel_params(self._params)
+        new = self._scale(xs)
+        if self.num_points == 0:
+            self.add_data(xs, [y])
+            mean, var = self._predict_standardised(pts, True)
+            return mean * self._y_scale + self._y_mean, var * scale2
+        diagonal = float(np.exp(self._params[NOISE_INDEX])) + self._jitter
+        to_new = self.kernel.covariance(kernel, self._x, new)[:, 0]
+        u = cho_solve((self._chol, True), to_new, check_finite=False)
+        var_new = float(self.kernel.covariance(kernel, new, new)[0, 0] - to_new @ u)
+        jitter = self._jitter
+        self.add_data(xs, [y])
+        if self._jitter != jitter:  # refactored with more jitter: the update no longer holds
+            mean, var = self._predict_standardised(pts, True)
+            return mean * self._y_scale + self._y_mean, var * scale2
+        cross = self.kernel.covariance(kernel, pts, self._x)  # (m, n + 1)
+        cov = cross[:, -1] - cross[:, :-1] @ u
+        var = np.maximum(np.asarray(variance, dtype=np.float64) / scale2
+                         - cov**2 / max(var_new + diagonal, 1e-300), 0.0)
+        mean = cross @ self._alpha
+        return mean * self._y_scale + self._y_mean, var * scale2
+
+    def normalised(self, variance: FloatArray) -> FloatArray:
+        """A latent variance (target units) as :meth:`uncertainty` reports it, in [0, 1]."""
+        return np.clip(np.asarray(variance) / (self._y_scale**2 * float(np.exp(self._params[0]))),
+                       0.0, 1.0)
+
     # --- predictions -----------------------------------------------------------------
     def predict(self, x: npt.ArrayLike, return_var: bool = True, include_noise: bool = False
                 ) -> tuple[FloatArray, FloatArray]:
