@@ -16,11 +16,11 @@ machinery (one process each per action, over the state).
 
 Cost. A prediction at N nodes costs O(N n^2) for n training points; between hyperparameter
 fits one added point moves the nodes' mean and variance in O(N n) (a rank-one update of the
-posterior). Each action keeps at most ``max_points`` (beyond, the oldest goes) and an experience the processes already
-predict (error within ``skip_error`` of the feature's range and uncertainty below
-``skip_uncertainty``) is not added; hyperparameters are chosen again when an action's
-points reach 8, 16, 32, ... and every ``refit_every`` points after that. Only the
-experienced action's predictions are recomputed.
+posterior). Each action keeps at most ``max_points`` (beyond, the oldest goes) and an
+experience the processes already predict (error within ``skip_error`` of the feature's
+range and uncertainty below ``skip_uncertainty``) is not added; hyperparameters are
+chosen again when an action's points reach 8, 16, 32, ... and every ``refit_every`` points
+after that. Only the experienced action's predictions are recomputed.
 """
 
 from __future__ import annotations
