@@ -105,7 +105,12 @@ class Kernel(ABC):
         self.check(theta)
         shape = theta[2:]
         q = cdist(self.features(shape, x1), self.features(shape, x2), "sqeuclidean")
-        return np.exp(theta[0]) * np.exp(-0.5 * q) + np.exp(theta[1])
+        # In place: at (grid nodes x points) sizes the temporaries cost more than the exp.
+        q *= -0.5
+        np.exp(q, out=q)
+        q *= np.exp(theta[0])
+        q += np.exp(theta[1])
+        return q
 
     def correlated_part(self, theta: FloatArray, x: FloatArray) -> FloatArray:
         """v0 exp(-q/2) over the rows of x (the covariance without its constant b)."""
