@@ -1,0 +1,212 @@
+"""Checks of published claims against an experiment's ``results.csv``.
+
+A claim's check is a function of the results' rows returning a :class:`Verdict`: what
+rtmba measured, whether that reproduces the claim (``None`` where what the claim needs was
+not run: its env, its agents or its episodes), and why. The builders here make the usual
+kinds from a figure's :class:`Domain` s: a mean under a threshold (:func:`mean_below`) and
+one method ahead of another (:func:`ahead`: a better mean and Welch's t-test on per-seed
+means over an episode window, p below ``alpha``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from rtmba.summary import t_critical
+
+Metric = Literal["steps", "reward"]
+
+
+@dataclass(frozen=True)
+class Domain:
+    """One env of a figure, the per-episode quantity drawn for it and which way is better."""
+
+    env: str
+    metric: Metric
+    better: Literal["lower", "higher"]
+    meaning: str  # the axis label, e.g. "steps to the goal"
+
+    def is_better(self, a: float, b: float) -> bool:
+        return a < b if self.better == "lower" else a > b
+
+
+@dataclass(frozen=True)
+class ResultRow:
+    agent: str
+    env: str
+    seed: int
+    episode: int
+    reward: float
+    steps: int
+    wall_s: float
+
+    def value(self, metric: Metric) -> float:
+        return float(self.steps) if metric == "steps" else self.reward
+
+
+def read_rows(path: Path) -> list[ResultRow]:
+    """The rows of an experiment's results.csv."""
+    with path.open() as fh:
+        return [ResultRow(r["agent"], r["env"], int(r["seed"]), int(r["episode"]),
+                          float(r["reward"]), int(r["steps"]), float(r["wall_s"] or 0.0))
+                for r in csv.DictReader(fh)]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    measured: str
+    reproduced: bool | None  # None: not checked, what the claim needs was not run
+    why: str
+    # The numbers behind it (means, p-values), for claims.json.
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return {True: "reproduced", False: "not reproduced", None: "not checked"}[
+            self.reproduced]
+
+
+Check = Callable[[Sequence[ResultRow]], Verdict]
+
+
+@dataclass(frozen=True)
+class Claim:
+    text: str  # what the published source claims, one line
+    check: Check
+
+
+# -- statistics --------------------------------------------------------------------------
+
+
+def window_means(rows: Sequence[ResultRow], agent: str, env: str, metric: Metric,
+                 first: int, last: int) -> dict[int, float]:
+    """Per seed, the mean of ``metric`` over episodes ``first..last`` (1-based, inclusive);
+    only seeds whose runs have every episode of the window."""
+    per_seed: dict[int, list[float]] = defaultdict(list)
+    for r in rows:
+        if r.agent == agent and r.env == env and first <= r.episode <= last:
+            per_seed[r.seed].append(r.value(metric))
+    need = last - first + 1
+    return {s: float(np.mean(v)) for s, v in sorted(per_seed.items()) if len(v) == need}
+
+
+def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """Two-sided p-value of Welch's t-test (nan with fewer than 2 values on a side). Two
+    samples without spread: 0 if their means differ, else 1."""
+    if len(a) < 2 or len(b) < 2:
+        return math.nan
+    if np.var(a) == 0.0 and np.var(b) == 0.0:
+        return 0.0 if float(np.mean(a)) != float(np.mean(b)) else 1.0
+    from scipy.stats import ttest_ind
+
+    return float(ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def describe(values: Sequence[float]) -> str:
+    """``mean ± 95% t half-width (n seeds)``."""
+    mean = float(np.mean(values))
+    if len(values) < 2:
+        return f"{mean:.1f} (1 seed)"
+    half = t_critical(len(values) - 1) * float(np.std(values, ddof=1)) / math.sqrt(len(values))
+    return f"{mean:.1f} ± {half:.1f} ({len(values)} seeds)"
+
+
+def _missing(rows: Sequence[ResultRow], agents: Sequence[str], env: str, first: int,
+             last: int) -> str | None:
+    """Why the window of ``agents`` on ``env`` cannot be measured, or None if it can."""
+    if not any(r.env == env for r in rows):
+        return f"{env} not run"
+    for agent in agents:
+        have = [r for r in rows if r.env == env and r.agent == agent]
+        if not have:
+            return f"{agent} not run on {env}"
+        if not window_means(rows, agent, env, "steps", first, last):
+            return (f"{agent} on {env} has {max(r.episode for r in have)} episodes, the "
+                    f"claim needs episodes {first}-{last}")
+    return None
+
+
+# -- claim builders ----------------------------------------------------------------------
+
+
+def mean_below(agent: str, domain: Domain, first: int, last: int, threshold: float) -> Check:
+    """The mean over seeds of ``agent``'s per-seed means over episodes ``first..last`` on
+    ``domain`` is below ``threshold``."""
+
+    def check(rows: Sequence[ResultRow]) -> Verdict:
+        missing = _missing(rows, [agent], domain.env, first, last)
+        if missing:
+            return Verdict("-", None, missing)
+        means = list(window_means(rows, agent, domain.env, domain.metric, first,
+                                  last).values())
+        mean = float(np.mean(means))
+        ok = mean < threshold
+        return Verdict(
+            f"{agent} on {domain.env}, episodes {first}-{last}: {describe(means)} "
+            f"{domain.metric}", ok,
+            f"mean {mean:.1f} {'<' if ok else '>='} {threshold:g}",
+            {f"{domain.env}.mean": mean})
+
+    return check
+
+
+def _ahead_on(rows: Sequence[ResultRow], agent: str, other: str, domain: Domain, first: int,
+              last: int, alpha: float) -> tuple[str, bool, str, dict[str, float]]:
+    """One domain's comparison: (measured, ahead, why, stats)."""
+    a = list(window_means(rows, agent, domain.env, domain.metric, first, last).values())
+    b = list(window_means(rows, other, domain.env, domain.metric, first, last).values())
+    p = welch_p(a, b)
+    mean_a, mean_b = float(np.mean(a)), float(np.mean(b))
+    better = domain.is_better(mean_a, mean_b)
+    ahead = better and p < alpha  # nan compares False
+    p_text = "p undefined (fewer than 2 seeds)" if math.isnan(p) else f"p = {p:.3g}"
+    measured = f"{domain.env}: {describe(a)} vs {describe(b)} {domain.metric}, {p_text}"
+    if ahead:
+        why = f"{domain.env}: {domain.better} mean, {p_text} < {alpha:g}"
+    elif not better:
+        why = f"{domain.env}: {agent}'s mean is not {domain.better} ({mean_a:.1f} vs {mean_b:.1f})"
+    else:
+        why = f"{domain.env}: {domain.better} mean but {p_text}, not < {alpha:g}"
+    stats = {f"{domain.env}.{agent}": mean_a, f"{domain.env}.{other}": mean_b,
+             f"{domain.env}.p": p}
+    return measured, ahead, why, stats
+
+
+def ahead(agent: str, other: str, domains: Sequence[Domain], first: int, last: int,
+          alpha: float = 0.05) -> Check:
+    """On every one of ``domains``, ``agent``'s per-seed means over episodes ``first..last``
+    are better than ``other``'s (its domain's direction) and Welch's t-test gives
+    p < ``alpha``. Not reproduced as soon as one run domain says no; not checked while
+    some domain is missing and the run ones all say yes."""
+
+    def check(rows: Sequence[ResultRow]) -> Verdict:
+        measured: list[str] = []
+        failed: list[str] = []
+        passed: list[str] = []
+        missing: list[str] = []
+        stats: dict[str, float] = {}
+        for d in domains:
+            gap = _missing(rows, [agent, other], d.env, first, last)
+            if gap:
+                missing.append(gap)
+                continue
+            text, ok, why, numbers = _ahead_on(rows, agent, other, d, first, last, alpha)
+            measured.append(text)
+            (passed if ok else failed).append(why)
+            stats.update(numbers)
+        shown = "; ".join(measured) if measured else "-"
+        if failed:
+            return Verdict(shown, False, "; ".join(failed + missing), stats)
+        if missing:
+            return Verdict(shown, None, "; ".join(missing + passed), stats)
+        return Verdict(shown, True, "; ".join(passed), stats)
+
+    return check

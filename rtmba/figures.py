@@ -1,0 +1,71 @@
+"""Published figures ``rtmba reproduce`` runs: per figure its experiment matrix and the
+claims its source makes, each with a check over the results (:mod:`rtmba.claims`).
+
+A new figure is one :class:`Figure` entry in :data:`FIGURES`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rtmba.claims import Claim, Domain, ahead, mean_below
+
+
+@dataclass(frozen=True)
+class Figure:
+    name: str
+    title: str
+    source: str  # the publication the claims come from
+    claims: tuple[Claim, ...]
+    # Variants as `rtmba experiment --agents` takes them (NAME:KEY=VALUE:...).
+    agents: tuple[str, ...]
+    domains: tuple[Domain, ...]  # the envs, each with the quantity drawn for it
+    seeds: int  # default seeds 1..seeds
+    episodes: int  # default episodes per run
+    max_steps: int  # per-episode step cap
+    rollouts: int = 1  # budgeted: planning updates per action (runs are --local)
+    notes: str = ""  # where the matrix departs from the publication's, and why
+
+    @property
+    def envs(self) -> tuple[str, ...]:
+        return tuple(d.env for d in self.domains)
+
+    def domain(self, env: str) -> Domain:
+        return next(d for d in self.domains if d.env == env)
+
+
+def _gp_rmax() -> Figure:
+    mountaincar = Domain("mountaincar", "steps", "lower", "steps to the goal")
+    pendulum = Domain("pendulum", "steps", "higher", "steps balanced")
+    acrobot = Domain("acrobot", "steps", "lower", "steps to the goal")
+    bicycle = Domain("bicycle", "steps", "higher", "steps balanced")
+    domains = (mountaincar, pendulum, acrobot, bicycle)
+    return Figure(
+        name="gp-rmax",
+        title="GP-RMAX against SARSA(lambda) on two 2-D and two 4-D continuous domains",
+        source="Jung & Stone 2010, Gaussian Processes for Sample Efficient Reinforcement "
+               "Learning with RMAX-like Exploration (GP-RMAX)",
+        claims=(
+            Claim("GP-RMAX with exploration on Mountain Car averages under 300 steps per "
+                  "episode over episodes 11-20",
+                  mean_below("gp-rmax", mountaincar, 11, 20, 300)),
+            Claim("GP-RMAX with exploration is ahead of SARSA(lambda) with tile coding on "
+                  "every domain by episode 20",
+                  ahead("gp-rmax", "sarsa", domains, 11, 20)),
+            Claim("exploration helps: GP-RMAX with exploration beats GP-RMAX without it on "
+                  "Mountain Car",
+                  ahead("gp-rmax", "gp-rmax:exploration=none", (mountaincar,), 11, 20)),
+        ),
+        agents=("gp-rmax", "gp-rmax:exploration=none", "gp-rmax:exploration=grid", "sarsa"),
+        domains=domains,
+        seeds=5,
+        episodes=20,
+        max_steps=1000,
+        notes="Episodes are capped at 1000 steps on every domain; the publication ran the "
+              "pendulum's and the bicycle's episodes for up to 3000. The shorter horizon keeps "
+              "the default run within about an hour here; on those two, 1000 steps is "
+              "balanced for the whole (shorter) episode.",
+    )
+
+
+FIGURES: dict[str, Figure] = {f.name: f for f in (_gp_rmax(),)}
