@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("experiment", add_help=False,
                    help="run an agents x envs x seeds matrix (rtmba experiment --help)")
+    sub.add_parser("reproduce", add_help=False,
+                   help="run a published figure's experiment and check its claims "
+                        "(rtmba reproduce --list)")
     sub.add_parser("plot", add_help=False,
                    help="learning curves from run directories (rtmba plot --help)")
     sub.add_parser("summary", add_help=False,
@@ -255,6 +258,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from rtmba.experiment import main as experiment_main
 
         return experiment_main(argv[1:])
+    if argv and argv[0] == "reproduce":
+        from rtmba.reproduce import main as reproduce_main
+
+        return reproduce_main(argv[1:])
     if argv and argv[0] == "plot":
         from rtmba.plots import main as plot_main
 
