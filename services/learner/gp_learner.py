@@ -64,6 +64,8 @@ class GPOptions:
                              ge=4)
     refit_every: int = option(100, "hyperparameters chosen again after this many new points "
                                    "(and at 8, 16, 32, ... before)", ge=1)
+    min_length_scale: float = option(0.1, "the shortest length-scale a fit may choose, as a "
+                                          "share of each feature's range", gt=0, lt=1)
     restarts: int = option(1, "random restarts of each hyperparameter fit", ge=0)
     skip_error: float = option(0.01, "an experience predicted within this share of each "
                                      "feature's range (and certain) is not added", ge=0)
@@ -96,9 +98,14 @@ class GPModelLearner:
         outputs = d + (2 if self.learn_reward else 0)
         box_lo = np.where(self.highs > self.lows, self.lows, self.lows - 0.5)
         box_hi = np.where(self.highs > self.lows, self.highs, self.highs + 0.5)
+        # A fit chasing a discontinuity (Mountain Car's wall) with a very short length-scale
+        # leaves most of the grid uncertain, optimistic forever; nor can the planner use
+        # detail finer than its grid's cells.
+        shortest = options.min_length_scale
         self.processes = [[GaussianProcess(options.kernel, d, box_lo, box_hi,
                                            rank=min(options.rank, d),
-                                           seed=seed * 1_000 + a * 37 + i)
+                                           seed=seed * 1_000 + a * 37 + i,
+                                           min_length_scale=shortest)
                            for i in range(outputs)] for a in range(na)]
         # Each process's posterior mean and variance at the nodes (None: to predict afresh).
         self.node_mean: list[list[np.ndarray | None]] = [[None] * outputs for _ in range(na)]

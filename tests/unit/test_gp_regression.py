@@ -235,3 +235,18 @@ def test_tracked_add_matches_a_fresh_prediction() -> None:
     assert np.allclose(mean, fresh_mean, atol=1e-10)
     assert np.allclose(var, fresh_var, atol=1e-10)
     assert np.allclose(gp.normalised(var), gp.uncertainty(points), atol=1e-10)
+
+
+def test_a_fit_keeps_to_the_shortest_length_scale_allowed() -> None:
+    # A step (a wall) pulls the length-scale along x toward zero; the bound holds it.
+    x = np.linspace(0, 1, 40)[:, None] * np.ones((1, 2))
+    x[:, 1] = np.random.default_rng(0).uniform(0, 1, 40)
+    y = np.where(x[:, 0] < 0.5, 0.0, 1.0)
+    free = GaussianProcess("ard", 2, seed=1)
+    free.fit(x, y)
+    bounded = GaussianProcess("ard", 2, seed=1, min_length_scale=0.3)
+    bounded.fit(x, y)
+    assert free.length_scales()[0] < 0.2
+    assert bounded.length_scales()[0] >= 0.3 - 1e-9
+    with pytest.raises(ValueError, match="min_length_scale"):
+        GaussianProcess("ard", 2, min_length_scale=1.5)

@@ -74,7 +74,8 @@ class GaussianProcess:
 
     def __init__(self, kind: str, dim: int, lows: Sequence[float] | FloatArray | None = None,
                  highs: Sequence[float] | FloatArray | None = None, *, rank: int = 1,
-                 seed: int = 0, min_noise: float = 1e-6, max_iter: int = 200) -> None:
+                 seed: int = 0, min_noise: float = 1e-6, max_iter: int = 200,
+                 min_length_scale: float | None = None) -> None:
         self.kernel: Kernel = make_kernel(kind, dim, rank)
         self.kind = kind
         self.dim = dim
@@ -93,6 +94,12 @@ class GaussianProcess:
         if max_iter < 1:
             raise ValueError(f"max_iter must be at least 1, got {max_iter}")
         self.min_noise = min_noise
+        if min_length_scale is not None and not 0.0 < min_length_scale < 1.0:
+            raise ValueError(f"min_length_scale (a share of each input's range) must be in "
+                             f"(0, 1), got {min_length_scale}")
+        # The shortest length-scale a fit may choose (unit box): detail finer than the
+        # planner's grid cannot be used, and chasing it leaves the whole grid uncertain.
+        self.min_length_scale = min_length_scale
         self.max_iter = max_iter
         self._rng = np.random.default_rng(seed)
         self._params = self._start(None)
@@ -122,6 +129,13 @@ class GaussianProcess:
     def bounds(self) -> list[tuple[float, float]]:
         noise = (math.log(self.min_noise), LOG_NOISE_MAX)
         kernel = self.kernel.bounds()
+        if self.min_length_scale is not None:
+            # A precision a = 1 / length-scale^2 (the diagonal ones: isotropic 1, else D).
+            top = -2.0 * math.log(self.min_length_scale)
+            diagonal = 1 if self.kind == "isotropic" else self.dim
+            for i in range(NOISE_INDEX, NOISE_INDEX + diagonal):
+                low, high = kernel[i]
+                kernel[i] = (min(low, top), min(high, top))
         return [*kernel[:NOISE_INDEX], noise, *kernel[NOISE_INDEX:]]
 
     def length_scales(self) -> FloatArray:
