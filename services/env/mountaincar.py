@@ -7,7 +7,7 @@ in [-0.5, 0.5]. Each step: v <- clip(v + 0.001 a - 0.0025 cos(3 p)), then p <- c
 with the *new* v (Sutton & Barto's order; the reference adds the old v); reaching the left
 wall zeroes v. Reward -1 per step, 0 and terminal when p >= 0.6. Start uniform over
 [-1.2, 0.6) x [-0.07, 0.07], for the deterministic variant too (only the moves lose their
-noise, as in Taxi).
+noise, as in Taxi); ``start = "valley"``: at rest, p uniform in [-0.6, -0.4].
 
 The reward and termination are declared as the env's ``reward_model`` (without a delay).
 
@@ -36,6 +36,11 @@ GOAL = 0.6
 POWER = 0.001
 GRAVITY = 0.0025
 NOISE = 0.5  # half-width of the uniform action noise
+# Where episodes start: anywhere in the box (the reference's), or at rest in the valley,
+# position uniform in [-0.6, -0.4] (Sutton & Barto's, the usual start of the GP-RMAX and
+# SARSA(lambda) comparisons).
+STARTS = ("anywhere", "valley")
+VALLEY = (-0.6, -0.4)
 REWARD_MODEL = RewardModel(reward="where(y[0] >= 0.6, 0, -1)", terminal="y[0] >= 0.6")
 
 
@@ -51,10 +56,13 @@ def car_step(pos: float, vel: float, push: float) -> tuple[float, float]:
 class MountainCar(BuiltinEnv):
     """Mountain Car; see the module docstring."""
 
-    def __init__(self, stochastic: bool = True, delay: int = 0, seed: int | None = None
-                 ) -> None:
+    def __init__(self, stochastic: bool = True, delay: int = 0, seed: int | None = None,
+                 start: str = "anywhere") -> None:
         if delay < 0:
             raise ValueError(f"delay must be >= 0, got {delay}")
+        if start not in STARTS:
+            raise ValueError(f"start must be one of {', '.join(STARTS)}, got {start!r}")
+        self.start = start
         self.stochastic = bool(stochastic)
         self.delay = int(delay)
         spec = EnvSpec(
@@ -105,8 +113,11 @@ class MountainCar(BuiltinEnv):
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         self._reseed(seed)
-        pos = float(self._rng.uniform(POS_MIN, POS_MAX))
-        vel = float(self._rng.uniform(VEL_MIN, VEL_MAX))
+        if self.start == "valley":
+            pos, vel = float(self._rng.uniform(*VALLEY)), 0.0
+        else:
+            pos = float(self._rng.uniform(POS_MIN, POS_MAX))
+            vel = float(self._rng.uniform(VEL_MIN, VEL_MAX))
         self.set_state([pos, vel])
         return np.array([pos, vel]), {"true_state": np.array([pos, vel])}
 

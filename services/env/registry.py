@@ -88,7 +88,8 @@ def _make_fuelworld(opts: dict[str, Any], seed: int | None) -> Environment:
 
 
 def _make_mountaincar(opts: dict[str, Any], seed: int | None) -> Environment:
-    return MountainCar(stochastic=_stochastic(opts), delay=opts.get("delay", 0), seed=seed)
+    return MountainCar(stochastic=_stochastic(opts), delay=opts.get("delay", 0), seed=seed,
+                       start=opts.get("start", "anywhere"))
 
 
 def _make_cartpole(opts: dict[str, Any], seed: int | None) -> Environment:
@@ -165,6 +166,8 @@ _REGISTRY: dict[str, tuple[Factory, dict[str, Option]]] = {
             "deterministic": _deterministic("the push is exactly -1, 0 or +1"),
             "delay": Option(int, "the agent observes the state from this many steps ago "
                                  "(default 0)"),
+            "start": Option(str, "anywhere (uniform over the state box, the default) or "
+                                 "valley (at rest, position in [-0.6, -0.4])"),
         },
     ),
     "cartpole": (

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from services.env.mountaincar import MountainCar
+from services.env.registry import make_env
 
 
 def within(count: int, n: int, p: float, z: float = 4.5) -> bool:
@@ -163,3 +164,12 @@ def test_reward_model_matches_the_real_rewards() -> None:
     assert np.array_equal(reward, rewards) and np.array_equal(terminal, np.array(ends, float))
     # delayed, the observed transition does not say where the car is
     assert MountainCar(delay=2, seed=0).spec.reward_model is None
+
+
+def test_a_valley_start_is_at_rest_between_minus_0_6_and_minus_0_4() -> None:
+    env = make_env("mountaincar", {"start": "valley"}, 3)
+    for _ in range(50):
+        state, _ = env.reset()
+        assert -0.6 <= state[0] <= -0.4 and state[1] == 0.0
+    with pytest.raises(ValueError, match="start"):
+        make_env("mountaincar", {"start": "top"}, 3)
