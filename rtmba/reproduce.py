@@ -28,7 +28,7 @@ from typing import TextIO
 
 from rtmba.arg_types import positive_int
 from rtmba.claims import Verdict, read_rows
-from rtmba.experiment import REPO, default_jobs, finished_episodes
+from rtmba.experiment import REPO, _die_with_harness, default_jobs, finished_episodes
 from rtmba.figures import FIGURES, Figure
 from rtmba.reproduce_plot import draw_figure
 
@@ -127,7 +127,8 @@ def run_matrix(matrix: Matrix, runs: Path, out: TextIO | None = None) -> int:
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     env["PYTHONUNBUFFERED"] = "1"
     proc = subprocess.Popen(matrix.experiment_command(runs), stdout=subprocess.PIPE, text=True,
-                            env=env, stdin=subprocess.DEVNULL)
+                            env=env, stdin=subprocess.DEVNULL,
+                            preexec_fn=_die_with_harness)  # it stops its runs if we die
     assert proc.stdout is not None
     try:
         for line in proc.stdout:
