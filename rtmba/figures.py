@@ -25,6 +25,8 @@ class Figure:
     max_steps: int  # per-episode step cap
     rollouts: int = 1  # budgeted: planning updates per action (runs are --local)
     notes: str = ""  # where the matrix departs from the publication's, and why
+    # `rtmba experiment --env-opt` values, [ENV:]KEY=VALUE: the publication's task variants.
+    env_options: tuple[str, ...] = ()
 
     @property
     def envs(self) -> tuple[str, ...]:
@@ -61,6 +63,8 @@ def _gp_rmax() -> Figure:
         seeds=5,
         episodes=20,
         max_steps=1000,
+        # The standard tasks: noiseless, Mountain Car from rest in the valley.
+        env_options=("deterministic=true", "mountaincar:start=valley"),
         notes="Episodes are capped at 1000 steps on every domain; the publication ran the "
               "pendulum's and the bicycle's episodes for up to 3000. The shorter horizon keeps "
               "the default run within about an hour here; on those two, 1000 steps is "

@@ -61,7 +61,8 @@ class Matrix:
                 "--envs", ",".join(self.envs), "--seeds", f"1-{self.seeds}",
                 "--episodes", str(self.episodes), "--max-steps", str(f.max_steps),
                 "--rollouts", str(f.rollouts), "--local", "--jobs", str(self.jobs),
-                "--no-reference", "--progress-every", "30", "--out", str(runs)]
+                "--no-reference", "--progress-every", "30", "--out", str(runs),
+                *[arg for option in f.env_options for arg in ("--env-opt", option)]]
 
 
 # -- time left ---------------------------------------------------------------------------
