@@ -1,8 +1,8 @@
 """What ARD does to GP-RMAX's uncertainty: a 2-D task where one input is irrelevant.
 
 The task: two continuous features x and y in [0, 1] and two actions. "right" moves x by
-a step that depends on x alone (0.05 + 0.03 sin(6 pi x): a floor with three bumps; the
-wall at 1 stops it) and leaves y alone; "up" does the same to y. The same random transitions of
+a step that depends on x alone (0.05 + 0.03 sin(4 pi x): a floor with two bumps; the wall
+at 1 stops it) and leaves y alone; "up" does the same to y. The same random transitions of
 "right" (uniform random states) go to GP-RMAX's learner (``GPModelLearner``, its default
 options) once with the ARD covariance and once with the isotropic one. Since y never
 matters to "right", ARD should give y a length-scale at its bound and an uncertainty map
@@ -60,7 +60,7 @@ def move(state: np.ndarray, action: int) -> np.ndarray:
     """The deterministic dynamics: the moved coordinate's step depends on it alone."""
     axis = 0 if action == RIGHT else 1
     nxt = state.copy()
-    nxt[axis] = min(1.0, state[axis] + 0.05 + 0.03 * np.sin(6 * np.pi * state[axis]))
+    nxt[axis] = min(1.0, state[axis] + 0.05 + 0.03 * np.sin(4 * np.pi * state[axis]))
     return nxt
 
 

@@ -16,8 +16,8 @@ from services.learner.gp_learner import FIRST_REFIT, GPModelLearner, GPOptions
 
 
 def test_right_moves_x_by_a_step_of_x_alone_and_stops_at_the_wall() -> None:
-    assert move(np.array([0.5, 0.3]), RIGHT) == pytest.approx([0.55, 0.3])  # sin(3 pi) = 0
-    assert move(np.array([1 / 12, 0.9]), RIGHT) == pytest.approx([1 / 12 + 0.08, 0.9])
+    assert move(np.array([0.5, 0.3]), RIGHT) == pytest.approx([0.55, 0.3])  # sin(2 pi) = 0
+    assert move(np.array([0.125, 0.9]), RIGHT) == pytest.approx([0.205, 0.9])  # sin(pi/2)
     assert move(np.array([0.99, 0.2]), RIGHT) == pytest.approx([1.0, 0.2])
     assert move(np.array([0.3, 0.5]), UP) == pytest.approx([0.3, 0.55])
     assert all(t.a == RIGHT for t in random_transitions(5, seed=3))
