@@ -56,6 +56,9 @@ class GPOptions:
     exploration: Literal["gp", "grid", "none"] = option(
         "gp", "where the planner is optimistic: the processes' variance (gp), grid cells "
               "visited fewer than known_count times (grid), nowhere (none)")
+    known_uncertainty: float = option(0.1, "gp exploration: an uncertainty at or below this "
+                                           "is known (0); above, rescaled to [0, 1]",
+                                      ge=0, lt=1)
     known_count: int = option(1, "grid exploration: visits of a cell and action that make "
                                  "it known", ge=1)
     grid_nodes: int | None = option(None, "the planning grid's node budget (auto: 2,500 "
@@ -245,7 +248,12 @@ class GPModelLearner:
             return np.zeros_like(self.gp_uncertainty)
         if kind == "grid":
             return (self.cell_counts < self.options.known_count).astype(np.float64)
-        return self.gp_uncertainty.copy()
+        # Below known_uncertainty a pair is known (R-Max's "known"): the processes' residual
+        # variance there, blended toward V_MAX at every step, would shorten the planner's
+        # horizon to about 1 / c steps (measured: 20 on Mountain Car, too short to plan the
+        # swing, and three seeds of five rocked in the valley at the step cap).
+        floor = self.options.known_uncertainty
+        return np.clip((self.gp_uncertainty - floor) / (1.0 - floor), 0.0, 1.0)
 
     def snapshot(self) -> dict[str, Any]:
         return GridModel(self.grid, self.next_states, self.reward, self.terminal,

@@ -210,3 +210,10 @@ def test_a_newer_grid_replaces_the_older_and_its_rows() -> None:
                        q=np.zeros((2, 2)), grid=grid.to_dict(), full=True), backfill=True)
     row = table.lookup([0.5])
     assert row is not None and np.allclose(row.q, [1.0, 2.0]) and table.stale_replies == 1
+
+
+def test_a_small_uncertainty_counts_as_known() -> None:
+    gp = learner(line_spec(GOAL), known_uncertainty=0.2)
+    gp.gp_uncertainty[:] = np.array([0.0, 0.1, 0.2, 0.6, 1.0])[np.arange(121) % 5, None]
+    c = gp.uncertainty()
+    assert np.allclose(c[:5, 0], [0.0, 0.0, 0.0, 0.5, 1.0])
