@@ -9,13 +9,15 @@ matters to "right", ARD should give y a length-scale at its bound and an uncerta
 that is flat along y, which leaves far less of the space to explore than the isotropic
 covariance's blobs around each point.
 
-Writes DIR/gp_ard.png (the uncertainty c(x, y) of "right" on the grid for both
-covariances, the training inputs marked) and prints one JSON object: per covariance the
-length-scales of the process of x's change (over x and over y, shares of the box), the
-mean absolute change of c between neighbouring nodes along y and along x, the share of
-the grid with c < 0.5 and the largest c.
+Writes DIR/gp_ard.png (or DIR/NAME with ``--name``): the uncertainty c(x, y) of "right"
+on the grid for both covariances, the training inputs marked. Prints one JSON object: per
+covariance the length-scales of the process of x's change (over x and over y, shares of
+the box), the mean absolute change of c between neighbouring nodes along y and along x,
+the share of the grid with c < 0.5, the largest c, and the share the planner treats as
+known (the learner publishes 0 there: c at or below its ``known_uncertainty``). The map is
+the processes' normalised uncertainty itself, before that floor.
 
-    python benchmarks/gp_ard_figure.py --out /tmp/ard
+    python benchmarks/gp_ard_figure.py --out docs/results --name 2026-12-17-gp-ard.png
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ Kind = Literal["isotropic", "ard", "lowrank"]
 KERNELS: tuple[Kind, ...] = ("ard", "isotropic")
 # The longest length-scale the hyperparameter search allows (a share of the input's range).
 LENGTH_SCALE_BOUND = float(np.exp(-0.5 * LOG_PRECISION_BOUNDS[0]))
-KNOWN = 0.5  # the share of the grid reported is where c is below this
+HALF = 0.5  # the share of the grid reported is where c is below this
 
 
 def plane_spec() -> EnvSpec:
@@ -81,12 +83,13 @@ def variation(c: np.ndarray) -> tuple[float, float]:
 
 def learn(kernel: Kind, transitions: list[Transition], grid_nodes: int, seed: int
           ) -> tuple[GPModelLearner, np.ndarray]:
-    """The learner after the transitions, and c of "right" on its grid as [x, y]."""
+    """The learner after the transitions, and the processes' uncertainty c of "right" on
+    its grid as [x, y]."""
     learner = GPModelLearner(plane_spec(), GPOptions(kernel=kernel, grid_nodes=grid_nodes),
                              seed=seed)
     learner.absorb(transitions)
     counts = tuple(int(n) for n in learner.grid.counts)
-    return learner, learner.uncertainty()[:, RIGHT].reshape(counts)
+    return learner, learner.gp_uncertainty[:, RIGHT].reshape(counts)
 
 
 def figures(learner: GPModelLearner, c: np.ndarray) -> dict[str, Any]:
@@ -95,7 +98,8 @@ def figures(learner: GPModelLearner, c: np.ndarray) -> dict[str, Any]:
     return {"length_scale_x": round(float(scales[0]), 4),
             "length_scale_y": round(float(scales[1]), 4),
             "variation_along_y": round(along_y, 6), "variation_along_x": round(along_x, 6),
-            "share_below_half": round(float(np.mean(c < KNOWN)), 4),
+            "share_below_half": round(float(np.mean(c < HALF)), 4),
+            "share_known": round(float(np.mean(learner.uncertainty()[:, RIGHT] == 0.0)), 4),
             "max_uncertainty": round(float(np.max(c)), 4),
             "points_held": len(learner.inputs[RIGHT]), "skipped": learner.skipped,
             "refits": learner.refits}
@@ -132,9 +136,9 @@ def plot(path: Path, maps: dict[str, np.ndarray], learners: dict[str, GPModelLea
     plt.close(fig)
 
 
-def run(out: Path, transitions: int = 20, grid_nodes: int = 10_000, seed: int = 0
-        ) -> dict[str, Any]:
-    """Learn with each covariance, write ``out``/gp_ard.png, return the figures."""
+def run(out: Path, transitions: int = 20, grid_nodes: int = 10_000, seed: int = 0,
+        name: str = "gp_ard.png") -> dict[str, Any]:
+    """Learn with each covariance, write ``out``/``name``, return the figures."""
     out.mkdir(parents=True, exist_ok=True)
     data = random_transitions(transitions, seed)
     learners: dict[str, GPModelLearner] = {}
@@ -143,7 +147,7 @@ def run(out: Path, transitions: int = 20, grid_nodes: int = 10_000, seed: int = 
     for kernel in KERNELS:
         learners[kernel], maps[kernel] = learn(kernel, data, grid_nodes, seed)
         results[kernel] = figures(learners[kernel], maps[kernel])
-    path = out / "gp_ard.png"
+    path = out / name
     plot(path, maps, learners, results, data)
     grid = learners[KERNELS[0]].grid
     return {"transitions": transitions, "seed": seed,
@@ -159,8 +163,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--grid-nodes", type=int, default=10_000,
                         help="the grid's node budget (10,000: 100 x 100)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--name", default="gp_ard.png", help="the figure's file name")
     args = parser.parse_args(argv)
-    print(json.dumps(run(args.out, args.transitions, args.grid_nodes, args.seed), indent=1))
+    print(json.dumps(run(args.out, args.transitions, args.grid_nodes, args.seed, args.name),
+                     indent=1))
 
 
 if __name__ == "__main__":
