@@ -116,6 +116,7 @@ class GPModelLearner:
         self.inputs: list[list[np.ndarray]] = [[] for _ in range(na)]
         self.targets: list[list[np.ndarray]] = [[] for _ in range(na)]
         self._next_refit = [FIRST_REFIT] * na
+        self._added = [0] * na
         self.cell_counts = np.zeros((self.grid.size, na), dtype=np.int64)
         n = self.grid.size
         self.next_states = np.repeat(self.nodes[:, None, :], na, axis=1)
@@ -165,7 +166,10 @@ class GPModelLearner:
         dropped = len(self.inputs[a]) > self.options.max_points
         if dropped:
             del self.inputs[a][0], self.targets[a][0]
-        count = len(self.inputs[a])
+        # Counted in points added, not held: once the window is full the held count stays
+        # at max_points, and the hyperparameters would never be chosen again.
+        self._added[a] += 1
+        count = self._added[a]
         refit = count >= self._next_refit[a]
         if refit:
             self._next_refit[a] = (count * 2 if count * 2 <= self.options.refit_every

@@ -217,3 +217,11 @@ def test_a_small_uncertainty_counts_as_known() -> None:
     gp.gp_uncertainty[:] = np.array([0.0, 0.1, 0.2, 0.6, 1.0])[np.arange(121) % 5, None]
     c = gp.uncertainty()
     assert np.allclose(c[:5, 0], [0.0, 0.0, 0.0, 0.5, 1.0])
+
+
+def test_hyperparameters_are_chosen_again_after_the_window_fills() -> None:
+    gp = learner(line_spec(GOAL), max_points=10, refit_every=5, skip_error=0.0)
+    gp.absorb([t for t in moves(200, seed=5) if t.a == 0][:40])
+    assert len(gp.inputs[0]) == 10
+    # at 8 points, then every 5 points added: 8, 13, 18, ..., 38
+    assert gp.refits == 7
