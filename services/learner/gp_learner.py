@@ -232,17 +232,15 @@ class GPModelLearner:
             if self.learn_reward:
                 self.reward[:, a] = np.clip(mean[d], self.spec.reward_min, self.spec.reward_max)
                 self.terminal[:, a] = np.clip(mean[d + 1], 0.0, 1.0)
-        if not self.learn_reward and self._stale:
+        if not self.learn_reward:
+            # Only the experienced actions' predicted next states moved.
             model = self.spec.reward_model
             assert model is not None
-            na = self.spec.num_actions
-            x = np.repeat(self.nodes, na, axis=0)
-            acts = np.tile(np.arange(na), self.grid.size)
-            y = self.next_states.reshape(-1, d)
-            r, p_end = model.evaluate(x, acts, y)
-            self.reward = np.asarray(r, dtype=np.float64).reshape(self.grid.size, na)
-            self.terminal = np.clip(np.asarray(p_end, dtype=np.float64), 0, 1).reshape(
-                self.grid.size, na)
+            for a in sorted(self._stale):
+                acts = np.full(self.grid.size, a)
+                r, p_end = model.evaluate(self.nodes, acts, self.next_states[:, a, :])
+                self.reward[:, a] = np.asarray(r, dtype=np.float64)
+                self.terminal[:, a] = np.clip(np.asarray(p_end, dtype=np.float64), 0, 1)
         self._stale.clear()
 
     def uncertainty(self) -> np.ndarray:
