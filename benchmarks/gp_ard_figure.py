@@ -4,7 +4,8 @@ The task: two continuous features x and y in [0, 1] and two actions. "right" mov
 a step that depends on x alone (0.05 + 0.03 sin(4 pi x): a floor with two bumps; the wall
 at 1 stops it) and leaves y alone; "up" does the same to y. The same random transitions of
 "right" (uniform random states) go to GP-RMAX's learner (``GPModelLearner``, its default
-options) once with the ARD covariance and once with the isotropic one. Since y never
+options but each refit done whole when asked, as a batch this short would leave the last
+unfinished) once with the ARD covariance and once with the isotropic one. Since y never
 matters to "right", ARD should give y a length-scale at its bound and an uncertainty map
 that is flat along y, which leaves far less of the space to explore than the isotropic
 covariance's blobs around each point.
@@ -85,8 +86,8 @@ def learn(kernel: Kind, transitions: list[Transition], grid_nodes: int, seed: in
           ) -> tuple[GPModelLearner, np.ndarray]:
     """The learner after the transitions, and the processes' uncertainty c of "right" on
     its grid as [x, y]."""
-    learner = GPModelLearner(plane_spec(), GPOptions(kernel=kernel, grid_nodes=grid_nodes),
-                             seed=seed)
+    learner = GPModelLearner(plane_spec(), GPOptions(kernel=kernel, grid_nodes=grid_nodes,
+                                                     refit_work=0), seed=seed)
     learner.absorb(transitions)
     counts = tuple(int(n) for n in learner.grid.counts)
     return learner, learner.gp_uncertainty[:, RIGHT].reshape(counts)

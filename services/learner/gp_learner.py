@@ -20,17 +20,27 @@ posterior). Each action keeps at most ``max_points`` (beyond, the oldest goes) a
 experience the processes already predict (error within ``skip_error`` of the feature's
 range and uncertainty below ``skip_uncertainty``) is not added; hyperparameters are
 chosen again when an action's points reach 8, 16, 32, ... and every ``refit_every`` points
-after that. Only the experienced action's predictions are recomputed.
+after that. Only the experienced action's predictions are recomputed; dropping the oldest
+point moves them by a rank-one update too.
+
+A refit (the searches, then the nodes' predictions afresh, O(N n^2)) would take up to a
+second and more: it is spread over the updates (``gp.refit.ActionRefit``), each experience
+absorbed doing a slice of at most ``refit_work`` counted units of it, while the old
+hyperparameters keep serving. Refits asked for wait their turn, one action at a time.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from services.learner.gp.grid_points import GridPoints
+from services.learner.gp.kernels import FloatArray
+from services.learner.gp.refit import ActionRefit
 from services.learner.gp.regression import GaussianProcess
 from shared.description import EnvSpec
 from shared.grid import Grid
@@ -43,6 +53,21 @@ from shared.transition import Transition
 DEFAULT_NODES_2D = 2_500
 DEFAULT_NODES = 10_000
 FIRST_REFIT = 8  # hyperparameters chosen at 8, 16, 32, ... points
+REFITS_KEPT = 100  # the record of the last refits finished (``finished_refits``)
+
+
+@dataclass(frozen=True)
+class RefitRecord:
+    """One refit's work: how it was spread over the updates."""
+
+    serial: int  # the refits started before it, plus one
+    action: int
+    points: int  # the points its searches were run on
+    slices: int  # the updates that did some of it
+    evaluations: int
+    chunks: int
+    work: int  # in ``refit_work`` units
+    kept: int  # processes whose search failed, the old hyperparameters kept
 
 
 @dataclass(frozen=True)
@@ -70,6 +95,11 @@ class GPOptions:
     min_length_scale: float = option(0.1, "the shortest length-scale a fit may choose, as a "
                                           "share of each feature's range", gt=0, lt=1)
     restarts: int = option(1, "random restarts of each hyperparameter fit", ge=0)
+    refit_work: int = option(
+        40_000_000, "the most of a refit one absorbed experience does (counted, not timed: a "
+                    "likelihood evaluation on n points counts 400 (n^2 + 6,000), a node's "
+                    "prediction n^2 + 200 n; at least one step); 0: the whole refit at once",
+        ge=0)
     skip_error: float = option(0.01, "an experience predicted within this share of each "
                                      "feature's range (and certain) is not added", ge=0)
     skip_uncertainty: float = option(0.05, "the uncertainty below which a well-predicted "
@@ -90,7 +120,8 @@ class GPModelLearner:
         self.options = options
         budget = options.grid_nodes or (DEFAULT_NODES_2D if spec.dim <= 2 else DEFAULT_NODES)
         self.grid = Grid.for_spec(spec, budget)
-        self.nodes = self.grid.nodes()
+        self.node_points = GridPoints.from_axes(self.grid.axes())
+        self.nodes = self.node_points.values
         self.lows = np.array([f.min for f in spec.features], dtype=np.float64)
         self.highs = np.array([f.max for f in spec.features], dtype=np.float64)
         self.span = np.where(self.highs > self.lows, self.highs - self.lows, 1.0)
@@ -125,9 +156,19 @@ class GPModelLearner:
         self.gp_uncertainty = np.ones((n, na))
         self.experiences = 0
         self.skipped = 0
-        self.refits = 0
+        self.refits = 0  # asked for
+        self.refits_done = 0
+        self._refit_queue: deque[int] = deque()  # actions waiting for a refit
+        self._refit: ActionRefit | None = None
+        self._refit_action = -1
+        self._refit_slices = 0
+        self.last_slice_work = 0  # the refit work the last experience absorbed did
+        self.finished_refits: deque[RefitRecord] = deque(maxlen=REFITS_KEPT)
         self._stale: set[int] = set(range(na))
         self._refresh()
+        # The grid's cell lookup is compiled (numba) on first use, a third of a second:
+        # here, not in the first experience's update.
+        self._nearest_node(self.nodes[0])
 
     @staticmethod
     def check_env(spec: EnvSpec, options: GPOptions) -> None:
@@ -142,9 +183,25 @@ class GPModelLearner:
     def absorb(self, batch: list[Transition]) -> bool:
         for t in batch:
             self._add(t)
+            self._advance_refit()
         changed = bool(self._stale)
         self._refresh()
         return changed
+
+    @property
+    def refitting(self) -> ActionRefit | None:
+        """The refit in hand, if any (its action: ``refitting_action``)."""
+        return self._refit
+
+    @property
+    def refitting_action(self) -> int | None:
+        return None if self._refit is None else self._refit_action
+
+    def close(self) -> None:
+        """Stop a refit in hand (its search's worker thread; dropping the learner does too)."""
+        if self._refit is not None:
+            self._refit.close()
+            self._refit = None
 
     def _add(self, t: Transition) -> None:
         a = int(t.a)
@@ -170,23 +227,61 @@ class GPModelLearner:
         # at max_points, and the hyperparameters would never be chosen again.
         self._added[a] += 1
         count = self._added[a]
-        refit = count >= self._next_refit[a]
-        if refit:
+        if count >= self._next_refit[a]:
             self._next_refit[a] = (count * 2 if count * 2 <= self.options.refit_every
                                    else count + self.options.refit_every)
             self.refits += 1
-        xs, ys = np.array(self.inputs[a]), np.array(self.targets[a])
+            if a not in self._refit_queue:
+                self._refit_queue.append(a)
         for i, gp in enumerate(self.processes[a]):
-            if refit or dropped or gp.num_points == 0 or self.node_var[a][i] is None:
-                gp.fit(xs, ys[:, i], restarts=self.options.restarts, optimize=refit)
-                self.node_mean[a][i] = self.node_var[a][i] = None  # predicted afresh
-            else:
-                # The hyperparameters stay: the nodes' mean and variance follow the one
-                # point in O(N n) rather than a new O(N n^2) prediction.
-                var = self.node_var[a][i]
-                assert var is not None
-                self.node_mean[a][i], self.node_var[a][i] = gp.add_point_tracking(
-                    x, float(target[i]), self.nodes, var)
+            # The hyperparameters stay: the nodes' mean and variance follow the one point
+            # (and the oldest dropped) in O(N n) rather than a new O(N n^2) prediction.
+            before = self.node_var[a][i]
+            mean, var = gp.add_point_tracking(x, float(target[i]), self.node_points,
+                                              np.empty(0) if before is None else before)
+            if dropped:
+                mean, var = gp.drop_oldest_tracking(self.node_points, var)
+            self.node_mean[a][i], self.node_var[a][i] = mean, var
+        if self._refit is not None and self._refit_action == a:
+            self._refit.add_point(x, target)
+            if dropped:
+                self._refit.drop_oldest()
+        self._stale.add(a)
+
+    def _advance_refit(self) -> None:
+        """One slice of the refit in hand (or of the next one waiting)."""
+        self.last_slice_work = 0
+        if self._refit is None:
+            if not self._refit_queue:
+                return
+            a = self._refit_queue.popleft()
+            self._refit = ActionRefit(self.processes[a], np.array(self.inputs[a]),
+                                      np.array(self.targets[a]), self.options.restarts,
+                                      self.node_points)
+            self._refit_action, self._refit_slices = a, 0
+        job, a = self._refit, self._refit_action
+        self.last_slice_work = job.advance(self.options.refit_work, len(self.inputs[a]),
+                                           lambda: self._data(a))
+        self._refit_slices += 1
+        if job.done:
+            self._swap_in(a, job)
+
+    def _data(self, a: int) -> tuple[FloatArray, FloatArray]:
+        return np.array(self.inputs[a]), np.array(self.targets[a])
+
+    def _swap_in(self, a: int, job: ActionRefit) -> None:
+        """The refit's processes and their node predictions replace the old ones."""
+        for i, new in enumerate(job.processes):
+            if not job.failed[i]:
+                self.processes[a][i] = new
+                self.node_mean[a][i], self.node_var[a][i] = job.mean[i], job.var[i]
+        self.refits_done += 1
+        self.finished_refits.append(RefitRecord(
+            serial=self.refits_done, action=a, points=job.search_points,
+            slices=self._refit_slices, evaluations=job.evaluations, chunks=job.chunks,
+            work=job.work, kept=sum(job.failed)))
+        job.close()
+        self._refit = None
         self._stale.add(a)
 
     def _predicted(self, a: int, x: np.ndarray, target: np.ndarray) -> bool:
@@ -221,7 +316,7 @@ class GPModelLearner:
                 continue  # the prior: nothing moves, everything uncertain
             for i, gp in enumerate(gps):
                 if self.node_var[a][i] is None:
-                    self.node_mean[a][i], self.node_var[a][i] = gp.predict(self.nodes)
+                    self.node_mean[a][i], self.node_var[a][i] = gp.predict(self.node_points)
             mean = [m for m in self.node_mean[a] if m is not None]
             var = [v for v in self.node_var[a] if v is not None]
             change = np.stack(mean[:d], axis=1)

@@ -5,7 +5,14 @@ standardised (mean 0, variance 1 over the data of the last fit), and the hyperpa
 are chosen by minimising the negative log marginal likelihood with its analytic gradient
 (L-BFGS-B in a box of log-hyperparameters, one deterministic start and ``restarts`` random
 ones from the seed). ``add_data`` conditions on new points without choosing the
-hyperparameters again (a block append to the Cholesky factor).
+hyperparameters again (a block append to the Cholesky factor); ``add_point_tracking`` and
+``drop_oldest_tracking`` also move a set of test points' posterior by a rank-one update.
+A search can be run whole (``fit``) or driven one evaluation at a time by the caller
+(``hold``, ``search_starts``, ``neg_log_marginal_likelihood``, then ``condition_on``).
+
+Test points may be a plain array or a grid's nodes (``GridPoints``): with a covariance
+that factors over the inputs (isotropic, ARD) the cross-covariance to a grid is built per
+axis, several times faster.
 
 The parameter vector (``params``) is ``[log v0, log b, log sigma^2, *shape]``: signal and
 bias variances and noise variance in standardised target units, then the kernel's shape
@@ -21,9 +28,13 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
 from scipy.linalg.lapack import dpotri
-from scipy.optimize import minimize
 
+from services.learner.gp.grid_points import GridPoints
 from services.learner.gp.kernels import FloatArray, Kernel, make_kernel
+from services.learner.gp.search import GPNumericalError, minimise
+
+# Test points: rows of an array, or a grid's nodes.
+Points = npt.ArrayLike | GridPoints
 
 NOISE_INDEX = 2
 LOG_NOISE_MAX = math.log(1.0)  # noise beyond the targets' whole variance explains nothing
@@ -36,11 +47,6 @@ JITTER_MIN, JITTER_MAX = 1e-8, 1e-2
 SMALL_INVERSE = 150
 # Rows of test points handled at once in predict: bounds the (rows x n) cross-covariance.
 PREDICT_CELLS = 2_000_000
-
-
-class GPNumericalError(RuntimeError):
-    """The covariance matrix could not be factored (not finite, or not positive definite
-    even with the largest jitter)."""
 
 
 def cholesky_with_jitter(k: FloatArray) -> tuple[FloatArray, float]:
@@ -171,14 +177,34 @@ class GaussianProcess:
         """Hold exactly these data; choose the hyperparameters (unless ``optimize`` is
         False) from the default start and ``restarts`` random ones. Returns the negative log
         marginal likelihood of the standardised targets at the chosen hyperparameters."""
+        self.hold(x, y)
+        if optimize and self.num_points > 0:
+            self._params = self._optimise(self.search_starts(restarts))
+        self._factor()
+        return self._nlml_value()
+
+    def hold(self, x: npt.ArrayLike, y: npt.ArrayLike) -> None:
+        """Hold exactly these data, the targets standardised over them, for a search driven
+        by the caller (``neg_log_marginal_likelihood``); nothing is factored yet."""
         xs, ys = self._checked_data(x, y)
         self._x = self._scale(xs)
         self._set_targets(ys)
-        if optimize and len(ys) > 0:
-            starts = [self._start(None)] + [self._start(self._rng) for _ in range(restarts)]
-            self._params = self._optimise(starts)
+
+    def search_starts(self, restarts: int) -> list[FloatArray]:
+        """Where ``fit`` searches from: the default start, then ``restarts`` random ones
+        (drawn from this process's generator, as ``fit`` draws them)."""
+        return [self._start(None)] + [self._start(self._rng) for _ in range(restarts)]
+
+    def condition_on(self, x: npt.ArrayLike, y: npt.ArrayLike,
+                     params: Sequence[float] | FloatArray | None = None) -> None:
+        """Hold these data under the current standardisation of the targets (the one the
+        hyperparameters were chosen in) and factor them, with ``params`` if given."""
+        xs, ys = self._checked_data(x, y)
+        if params is not None:
+            self._params = self._checked(params)
+        self._x = self._scale(xs)
+        self._y = (ys - self._y_mean) / self._y_scale
         self._factor()
-        return self._nlml_value()
 
     def refit(self, restarts: int = 0) -> float:
         """Choose the hyperparameters again on all the data held, from the current ones (and
@@ -227,21 +253,23 @@ class GaussianProcess:
         self._chol = chol
         self._alpha = cho_solve((chol, True), self._y, check_finite=False)
 
-    def add_point_tracking(self, x: npt.ArrayLike, y: float, points: FloatArray,
-                           variance: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def add_point_tracking(self, x: npt.ArrayLike, y: float, points: Points,
+                           variance: FloatArray, count: int | None = None
+                           ) -> tuple[FloatArray, FloatArray]:
         """``add_data`` of one point, returning the new posterior mean and variance (target
-        units, latent) at ``points`` given their ``variance`` before it: the variance drops
-        by cov(p, x)^2 / (var(x) + noise) with the hyperparameters fixed, so the update
-        costs one cross-covariance, O(m n), not the O(m n^2) of ``predict``."""
+        units, latent) at ``points`` (their first ``count`` only, if given) given their
+        ``variance`` before it: the variance drops by cov(p, x)^2 / (var(x) + noise) with
+        the hyperparameters fixed, so the update costs one cross-covariance, O(m n), not the
+        O(m n^2) of ``predict``."""
         xs = self._checked_points(np.asarray(x, dtype=np.float64).reshape(1, -1))
-        pts = self._scale(self._checked_points(points))
+        pts = self._test_points(points)
+        rows = len(pts) if count is None else count
         scale2 = self._y_scale**2
         kernel = self._kernel_params(self._params)
         new = self._scale(xs)
         if self.num_points == 0:
             self.add_data(xs, [y])
-            mean, var = self._predict_standardised(pts, True)
-            return mean * self._y_scale + self._y_mean, var * scale2
+            return self._predicted_rows(pts, 0, rows)
         diagonal = float(np.exp(self._params[NOISE_INDEX])) + self._jitter
         to_new = self.kernel.covariance(kernel, self._x, new)[:, 0]
         u = cho_solve((self._chol, True), to_new, check_finite=False)
@@ -249,14 +277,43 @@ class GaussianProcess:
         jitter = self._jitter
         self.add_data(xs, [y])
         if self._jitter != jitter:  # refactored with more jitter: the update no longer holds
-            mean, var = self._predict_standardised(pts, True)
-            return mean * self._y_scale + self._y_mean, var * scale2
-        cross = self.kernel.covariance(kernel, pts, self._x)  # (m, n + 1)
-        cov = cross[:, -1] - cross[:, :-1] @ u
+            return self._predicted_rows(pts, 0, rows)
+        # One pass over the (m, n + 1) cross-covariance gives the mean and cov(p, x).
+        weights = np.stack([self._alpha, np.append(-u, 1.0)], axis=1)
+        products = self._cross_products(kernel, pts, 0, rows, weights)
+        mean, cov = products[:, 0], products[:, 1]
         var = np.maximum(np.asarray(variance, dtype=np.float64) / scale2
                          - cov**2 / max(var_new + diagonal, 1e-300), 0.0)
-        mean = cross @ self._alpha
         return mean * self._y_scale + self._y_mean, var * scale2
+
+    def drop_oldest_tracking(self, points: Points, variance: FloatArray,
+                             count: int | None = None) -> tuple[FloatArray, FloatArray]:
+        """Forget the oldest point held (hyperparameters and standardisation kept), returning
+        the posterior mean and variance at ``points`` (the first ``count``) given their
+        ``variance`` before: with A = (K + sigma^2 I)^-1, leaving point j out raises the
+        variance at p by (A k_p)_j^2 / A_jj, one cross-covariance, O(m n)."""
+        pts = self._test_points(points)
+        rows = len(pts) if count is None else count
+        if self.num_points <= 1:
+            self._x, self._y = self._x[:0], self._y[:0]
+            self._factor()
+            return self._predicted_rows(pts, 0, rows)
+        scale2 = self._y_scale**2
+        kernel = self._kernel_params(self._params)
+        first = np.zeros(self.num_points)
+        first[0] = 1.0
+        column = cho_solve((self._chol, True), first, check_finite=False)  # A e_0
+        jitter, held = self._jitter, self._x
+        self._x, self._y = self._x[1:], self._y[1:]
+        self._factor(keep_jitter=True)
+        if self._jitter != jitter:  # needed more jitter: the update no longer holds
+            return self._predicted_rows(pts, 0, rows)
+        # One pass over the cross-covariance to all n points, the one dropped included.
+        weights = np.stack([column, np.insert(self._alpha, 0, 0.0)], axis=1)
+        products = self._cross_products(kernel, pts, 0, rows, weights, held)
+        var = (np.asarray(variance, dtype=np.float64) / scale2
+               + products[:, 0] ** 2 / max(float(column[0]), 1e-300))
+        return products[:, 1] * self._y_scale + self._y_mean, var * scale2
 
     def normalised(self, variance: FloatArray) -> FloatArray:
         """A latent variance (target units) as :meth:`uncertainty` reports it, in [0, 1]."""
@@ -264,14 +321,14 @@ class GaussianProcess:
                        0.0, 1.0)
 
     # --- predictions -----------------------------------------------------------------
-    def predict(self, x: npt.ArrayLike, return_var: bool = True, include_noise: bool = False
+    def predict(self, x: Points, return_var: bool = True, include_noise: bool = False
                 ) -> tuple[FloatArray, FloatArray]:
         """Posterior mean and variance (of the latent function; with the observation noise
         if ``include_noise``) at the rows of x, in target units. Without ``return_var`` the
         variance is an empty array (the mean alone costs O(n) per point, the variance O(n^2)).
         """
-        points = self._checked_points(x)
-        mean, var = self._predict_standardised(self._scale(points), return_var)
+        points = self._test_points(x)
+        mean, var = self._predict_standardised(points, return_var, 0, len(points))
         mean = mean * self._y_scale + self._y_mean
         if not return_var:
             return mean, np.empty(0)
@@ -279,14 +336,24 @@ class GaussianProcess:
             var = var + float(np.exp(self._params[NOISE_INDEX]))
         return mean, var * self._y_scale**2
 
+    def predict_rows(self, x: Points, start: int, stop: int) -> tuple[FloatArray, FloatArray]:
+        """Posterior mean and latent variance (target units) at rows [start, stop) of x: a
+        node chunk of a prediction spread over several updates."""
+        return self._predicted_rows(self._test_points(x), start, stop)
+
+    def _predicted_rows(self, points: FloatArray | GridPoints, start: int, stop: int
+                        ) -> tuple[FloatArray, FloatArray]:
+        mean, var = self._predict_standardised(points, True, start, stop)
+        return mean * self._y_scale + self._y_mean, var * self._y_scale**2
+
     def uncertainty(self, x: npt.ArrayLike) -> FloatArray:
         """How unknown the target is at the rows of x, in [0, 1]: the posterior variance of
         the latent function over the prior variance v0 of its correlated part, clipped. With
         no data (or far from it) this is 1; at a training point with small noise it is ~0.
         The constant part b is left out of the denominator because any data pin it down: with
         it, far from the data the ratio would settle at v0 / (v0 + b) instead of 1."""
-        points = self._checked_points(x)
-        _, var = self._predict_standardised(self._scale(points), True)
+        points = self._test_points(x)
+        _, var = self._predict_standardised(points, True, 0, len(points))
         return np.clip(var / float(np.exp(self._params[0])), 0.0, 1.0)
 
     # --- the objective ---------------------------------------------------------------
@@ -316,36 +383,30 @@ class GaussianProcess:
 
     # --- internals -------------------------------------------------------------------
     def _optimise(self, starts: list[FloatArray]) -> FloatArray:
-        bounds = self.bounds()
-        lower = np.array([b[0] for b in bounds])
-        upper = np.array([b[1] for b in bounds])
-        best: tuple[float, FloatArray] | None = None
-        failures: list[str] = []
-        for start in starts:
-            try:
-                result = minimize(self.neg_log_marginal_likelihood,
-                                  np.clip(start, lower, upper), jac=True, method="L-BFGS-B",
-                                  bounds=bounds, options={"maxiter": self.max_iter})
-            except GPNumericalError as error:
-                failures.append(str(error))
-                continue
-            value = float(result.fun)
-            if np.isfinite(value) and (best is None or value < best[0]):
-                best = (value, np.asarray(result.x, dtype=np.float64))
-        if best is None:
-            raise GPNumericalError(f"no hyperparameter search of {len(starts)} succeeded on "
-                                   f"{self.num_points} points: {'; '.join(failures)}")
-        return best[1]
+        try:
+            return minimise(self.neg_log_marginal_likelihood, starts, self.bounds(),
+                            self.max_iter)
+        except GPNumericalError as error:
+            raise GPNumericalError(f"on {self.num_points} points: {error}") from error
 
-    def _factor(self) -> None:
-        """Factor K + sigma^2 I of the held data at the current hyperparameters."""
+    def _factor(self, keep_jitter: bool = False) -> None:
+        """Factor K + sigma^2 I of the held data at the current hyperparameters (with
+        ``keep_jitter``, first with the jitter the last factor had: a principal submatrix
+        of a positive definite matrix is one too)."""
         if self.num_points == 0:
             self._chol, self._alpha, self._jitter = np.empty((0, 0)), np.empty(0), 0.0
             return
         kernel = self._kernel_params(self._params)
         noise = float(np.exp(self._params[NOISE_INDEX]))
         k = self.kernel.covariance(kernel, self._x, self._x) + noise * np.eye(self.num_points)
-        self._chol, self._jitter = cholesky_with_jitter(k)
+        if keep_jitter and self._jitter > 0.0:
+            try:
+                self._chol = cholesky(k + self._jitter * np.eye(self.num_points), lower=True,
+                                      check_finite=False)
+            except LinAlgError:
+                self._chol, self._jitter = cholesky_with_jitter(k)
+        else:
+            self._chol, self._jitter = cholesky_with_jitter(k)
         self._alpha = cho_solve((self._chol, True), self._y, check_finite=False)
 
     def _nlml_value(self) -> float:
@@ -354,24 +415,76 @@ class GaussianProcess:
         return (0.5 * float(self._y @ self._alpha) + float(np.sum(np.log(np.diag(self._chol))))
                 + 0.5 * self.num_points * math.log(2.0 * math.pi))
 
-    def _predict_standardised(self, points: FloatArray, return_var: bool
-                              ) -> tuple[FloatArray, FloatArray]:
+    def _predict_standardised(self, points: FloatArray | GridPoints, return_var: bool,
+                              start: int, stop: int) -> tuple[FloatArray, FloatArray]:
+        """At rows [start, stop) of the (scaled) points."""
         kernel = self._kernel_params(self._params)
         prior = self.kernel.prior_variance(kernel)
-        m, n = len(points), self.num_points
+        m, n = stop - start, self.num_points
         if n == 0:
             return np.zeros(m), np.full(m, prior)
         mean = np.empty(m)
         var = np.empty(m if return_var else 0)
         rows = max(1, PREDICT_CELLS // n)
-        for start in range(0, m, rows):
-            block = slice(start, min(m, start + rows))
-            cross = self.kernel.covariance(kernel, points[block], self._x)
+        for first in range(0, m, rows):
+            block = slice(first, min(m, first + rows))
+            cross = self._cross(kernel, points, start + first, start + block.stop)
             mean[block] = cross @ self._alpha
             if return_var:
                 solved = solve_triangular(self._chol, cross.T, lower=True, check_finite=False)
                 var[block] = np.maximum(prior - np.einsum("ij,ij->j", solved, solved), 0.0)
         return mean, var
+
+    def _test_points(self, x: Points) -> FloatArray | GridPoints:
+        """Scaled rows, or a grid of the same inputs (scaled as it is used)."""
+        if isinstance(x, GridPoints):
+            if x.dim != self.dim:
+                raise ValueError(f"a grid over {x.dim} inputs for a GP over {self.dim}")
+            return x
+        return self._scale(self._checked_points(x))
+
+    def _cross(self, kernel: FloatArray, points: FloatArray | GridPoints, start: int,
+               stop: int) -> FloatArray:
+        """k(points[start:stop], held inputs): per axis on a grid when the kernel factors."""
+        block = self._grid_correlated(kernel, points, start, stop, self._x)
+        if block is None:
+            return self.kernel.covariance(kernel, self._rows(points, start, stop), self._x)
+        block += np.exp(kernel[1])
+        return block
+
+    def _cross_products(self, kernel: FloatArray, points: FloatArray | GridPoints,
+                        start: int, stop: int, weights: FloatArray,
+                        inputs: FloatArray | None = None) -> FloatArray:
+        """k(points[start:stop], inputs) @ weights (inputs: those held), the constant b
+        added through the weights' sums rather than to every entry."""
+        held = self._x if inputs is None else inputs
+        block = self._grid_correlated(kernel, points, start, stop, held)
+        if block is None:
+            return np.asarray(self.kernel.covariance(kernel, self._rows(points, start, stop),
+                                                     held) @ weights, dtype=np.float64)
+        return np.asarray(block @ weights + np.exp(kernel[1]) * weights.sum(axis=0),
+                          dtype=np.float64)
+
+    def _rows(self, points: FloatArray | GridPoints, start: int, stop: int) -> FloatArray:
+        if isinstance(points, GridPoints):
+            return self._scale(points.values[start:stop])
+        return points[start:stop]
+
+    def _grid_correlated(self, kernel: FloatArray, points: FloatArray | GridPoints,
+                         start: int, stop: int, inputs: FloatArray) -> FloatArray | None:
+        """The correlated part of k(points[start:stop], inputs) built per axis, when the
+        points are a grid and the kernel factors over the inputs; else None."""
+        if not isinstance(points, GridPoints):
+            return None
+        first, last, offset = points.leading_span(start, stop)
+        span = self.highs - self.lows
+        axes = [(points.axes[0][first:last] - self.lows[0]) / span[0],
+                *[(axis - low) / width for axis, low, width
+                  in zip(points.axes[1:], self.lows[1:], span[1:], strict=True)]]
+        block = self.kernel.grid_correlated(kernel, axes, inputs)
+        if block is None or (start == offset and stop - offset == len(block)):
+            return block
+        return block[start - offset: stop - offset]
 
     def _start(self, rng: np.random.Generator | None) -> FloatArray:
         kernel = self.kernel.start(rng)
