@@ -6,9 +6,13 @@ damped pendulums (angles and velocities; 3 actions push the first joint, 9 push 
 rewarded by cos q1 + cos q2 - 2, uncertain (c up to 1) where the first angle is far from
 rest. Each grid: the time to find the successor cells once, the median time of one
 Gauss-Seidel sweep, and the sweeps (and seconds) a solve from V_MAX takes to change by less
-than ``--tol``, stopped after ``--cap-s`` seconds. Prints one JSON object.
+than ``--tol``, stopped after ``--cap-s`` seconds. With ``--hold`` values above 1 each
+grid is measured again with the held backup (the planner's ``hold``: an action followed
+for up to that many steps, until the state crosses a node spacing): the successors' time
+then includes following the model, and the mean steps held is given. Prints one JSON
+object.
 
-    python benchmarks/grid_vi_time.py --gamma 0.99 --tol 1e-6 --cap-s 60
+    python benchmarks/grid_vi_time.py --gamma 0.99 --tol 1e-6 --cap-s 60 --hold 1 64
 """
 
 from __future__ import annotations
@@ -55,9 +59,9 @@ def pendulums(grid: Grid, actions: int, dt: float = 0.1) -> Model:
 
 
 def measure(name: str, grid: Grid, model: Model, gamma: float, v_max: float, tol: float,
-            cap_s: float) -> dict[str, object]:
+            cap_s: float, hold: int = 1) -> dict[str, object]:
     t0 = time.perf_counter()
-    backup = GridBackup(grid, *model, gamma=gamma, v_max=v_max)
+    backup = GridBackup(grid, *model, gamma=gamma, v_max=v_max, hold=hold)
     precompute = time.perf_counter() - t0
     q = backup.initial()
     times = []
@@ -74,7 +78,9 @@ def measure(name: str, grid: Grid, model: Model, gamma: float, v_max: float, tol
     converged = residual < tol
     return {
         "dynamics": name, "counts": grid.counts.tolist(), "nodes": grid.size,
-        "actions": backup.num_actions, "precompute_ms": round(precompute * 1e3, 2),
+        "actions": backup.num_actions, "hold": hold,
+        "mean_steps_held": round(float(backup.steps.mean()), 2),
+        "precompute_ms": round(precompute * 1e3, 2),
         "sweep_ms": round(float(np.median(times)) * 1e3, 3),
         "sweeps": sweeps, "converged": converged, "residual": residual,
         "solve_s": round(solve, 3),
@@ -88,22 +94,29 @@ def main() -> int:
     p.add_argument("--cap-s", type=float, default=60.0, help="seconds a solve may take")
     p.add_argument("--sizes-2d", type=int, nargs="*", default=[50, 100])
     p.add_argument("--sizes-4d", type=int, nargs="*", default=[10, 15, 20])
+    p.add_argument("--hold", type=int, nargs="*", default=[1],
+                   help="the planner's hold values to measure (1: the one-step backup)")
     args = p.parse_args()
+    if any(h < 1 for h in args.hold):
+        p.error("--hold values must be at least 1")
     # Compile (or load numba's cache) on a tiny grid so no figure includes it.
     t0 = time.perf_counter()
     tiny = Grid([-1.2, -0.07], [0.6, 0.07], [3, 3])
-    measure("compile", tiny, mountain_car(tiny), args.gamma, 0.0, args.tol, 1.0)
+    for hold in sorted(set(args.hold) | {1}):
+        measure("compile", tiny, mountain_car(tiny), args.gamma, 0.0, args.tol, 1.0, hold)
     compile_s = time.perf_counter() - t0
     rows = []
     for n in args.sizes_2d:
         grid = Grid([-1.2, -0.07], [0.6, 0.07], [n, n])
-        rows.append(measure("mountain_car", grid, mountain_car(grid), args.gamma, 0.0,
-                            args.tol, args.cap_s))
+        for hold in args.hold:
+            rows.append(measure("mountain_car", grid, mountain_car(grid), args.gamma, 0.0,
+                                args.tol, args.cap_s, hold))
     for n in args.sizes_4d:
         grid = Grid([-np.pi, -np.pi, -4.0, -4.0], [np.pi, np.pi, 4.0, 4.0], [n] * 4)
         for actions in (3, 9):
-            rows.append(measure("pendulums", grid, pendulums(grid, actions), args.gamma, 0.0,
-                                args.tol, args.cap_s))
+            for hold in args.hold:
+                rows.append(measure("pendulums", grid, pendulums(grid, actions), args.gamma,
+                                    0.0, args.tol, args.cap_s, hold))
     print(json.dumps({"gamma": args.gamma, "tol": args.tol, "cap_s": args.cap_s,
                       "compile_or_cache_s": round(compile_s, 2), "grids": rows}, indent=1))
     return 0

@@ -84,9 +84,14 @@ class Grid:
         """A grid over ``spec``'s feature box of at most ``max_nodes`` nodes.
 
         A discrete feature gets one node per integer in its range. The continuous features
-        share what the discrete ones leave of the budget equally: the largest count n (at
-        least 2) with n**k nodes fitting, k the number of continuous features. A constant
-        continuous feature (min == max) gets one node and no share."""
+        share what the discrete ones leave of the budget equally: the largest odd count n
+        with n**k nodes fitting, k the number of continuous features (2 when not even 3**k
+        fits). Odd, so that a node sits at the middle of each range, where a control task's
+        rest or target state usually is (an upright pole, a hanging arm at rest): measured
+        on Acrobot, 10 nodes a dimension left the resting arm mid-cell, its values a blend
+        of 16 nodes half a cell away, and the agent settled there for good on every seed;
+        11 put a node on it and it reached the goal. A constant continuous feature (min ==
+        max) gets one node and no share."""
         if max_nodes < 1:
             raise ValueError(f"max_nodes must be at least 1, got {max_nodes}")
         d = spec.dim
@@ -120,6 +125,8 @@ class Grid:
                     f"feature, {k} of them, times {fixed} for the discrete ones), more than "
                     f"max_nodes = {max_nodes}")
             per = _largest_root(budget, k)
+            if per % 2 == 0 and per > 2:
+                per -= 1
             counts[shared] = per
         return cls(lows, highs, counts)
 
@@ -283,21 +290,30 @@ def _cells(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.ndar
     base = np.zeros(m, dtype=np.int64)
     frac = np.zeros((m, d))
     for i in range(m):
-        b = 0
-        for j in range(d):
-            if counts[j] == 1:
-                continue
-            u = (x[i, j] - lows[j]) / spacing[j]
-            top = counts[j] - 1
-            u = min(max(u, 0.0), float(top))
-            r = np.floor(u + 0.5)
-            if abs(u - r) <= _SNAP:
-                u = r
-            cell = min(int(np.floor(u)), top - 1)
-            frac[i, j] = u - cell
-            b += cell * strides[j]
-        base[i] = b
+        base[i] = point_cell(x[i], lows, spacing, counts, strides, frac[i])
     return base, frac
+
+
+@nb.njit(cache=True, inline="always")
+def point_cell(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.ndarray,
+               strides: np.ndarray, frac: np.ndarray) -> int:  # pragma: no cover - compiled
+    """One point's cell, clipped into the box: its lowest node's flat number, and the
+    point's fraction across the cell per dimension written into ``frac`` (D,)."""
+    b = 0
+    for j in range(x.shape[0]):
+        if counts[j] == 1:
+            frac[j] = 0.0
+            continue
+        u = (x[j] - lows[j]) / spacing[j]
+        top = counts[j] - 1
+        u = min(max(u, 0.0), float(top))
+        r = np.floor(u + 0.5)
+        if abs(u - r) <= _SNAP:
+            u = r
+        cell = min(int(np.floor(u)), top - 1)
+        frac[j] = u - cell
+        b += cell * strides[j]
+    return b
 
 
 @nb.njit(cache=True, inline="always")

@@ -14,6 +14,22 @@ them once; each sweep then derives the 2**D corner weights from the stored cell 
 (cheaper in memory traffic than reading stored weights, and 5x smaller: 8 + 8 D bytes per
 pair instead of 16 * 2**D).
 
+Holding an action (``hold`` > 1). Where one step moves the state a small share of a cell
+(the bicycle tilts by about a thousandth of a radian in its 10 ms step; a 10^4 grid's cells
+are 0.05 rad wide), a one-step backup blends each node almost wholly with its own cell, and
+the interpolation's smearing swamps the differences between actions. So each pair's backup
+follows the model from its node, holding the action, until the state has moved one node
+spacing in some dimension, the episode is certain to end, or ``hold`` steps are made (the
+time step adapted to the grid, as in Munos & Moore's variable-resolution control). Between
+nodes the model is the multilinear interpolation of its node predictions (the change of
+state, reward, end probability and uncertainty); the k steps fold into the same form,
+
+    Q(x_i, a) = const + coef max_a' Q(x_k, a'),
+
+const the blended rewards and V_MAX shares along the way and coef the certain, continuing,
+discounted share left at x_k, so a sweep costs what a one-step sweep does; only finding
+the successors (once per model) grows with the steps held.
+
 Sweeps are Gauss-Seidel: each node's new row is written in place and read by the nodes
 after it in the same sweep. That needs no second copy of Q and reaches the tolerance in
 fewer sweeps than synchronous (Jacobi) updates; the fixed point is the same (both are
@@ -28,7 +44,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from shared.grid import Grid, corner_weights
+from shared.grid import Grid, corner_weights, point_cell
 
 
 @dataclass(frozen=True)
@@ -48,15 +64,18 @@ class GridBackup:
     """One model's Bellman backup on ``grid``: successor cells found once, sweeps on demand.
 
     Arrays: ``next_states`` (N, A, D), ``reward``, ``terminal`` (probability the episode
-    ends) and ``uncertainty`` (N, A), N the grid's nodes in C order."""
+    ends) and ``uncertainty`` (N, A), N the grid's nodes in C order. ``hold``: the most
+    steps a pair's backup holds its action (1: the one-step backup; see the module doc)."""
 
     def __init__(self, grid: Grid, next_states: np.ndarray, reward: np.ndarray,
                  terminal: np.ndarray, uncertainty: np.ndarray, gamma: float,
-                 v_max: float) -> None:
+                 v_max: float, hold: int = 1) -> None:
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
         if not np.isfinite(v_max):
             raise ValueError(f"v_max must be finite, got {v_max}")
+        if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
+            raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
         n = grid.size
         r = _pair_array("reward", reward, n)
         na = r.shape[1]
@@ -70,13 +89,24 @@ class GridBackup:
         self.num_actions = na
         self.gamma = float(gamma)
         self.v_max = float(v_max)
+        self.hold = int(hold)
+        if self.hold == 1:
+            # Q = const + coef * max_a' Q(f, a'): the certain share of the reward plus the
+            # uncertain share at V_MAX, and the certain, continuing share of the future.
+            const = (1.0 - c) * r + c * self.v_max
+            coef = (1.0 - c) * self.gamma * (1.0 - p_end)
+            self.steps = np.ones((n, na), dtype=np.int64)
+        else:
+            nodes = grid.nodes()
+            succ, const, coef, self.steps = _held_backups(
+                nodes, np.ascontiguousarray(succ - nodes[:, None, :]), r, p_end, c,
+                grid.lows, grid.highs, grid.spacing, grid.counts, grid.strides, grid.offsets,
+                self.gamma, self.v_max, self.hold)
         base, frac = grid.cells(succ.reshape(n * na, grid.dim))
         self.succ_base = base.reshape(n, na)
         self.succ_frac = frac.reshape(n, na, grid.dim)
-        # Q = const + coef * max_a' Q(f, a'): the certain share of the reward plus the
-        # uncertain share at V_MAX, and the certain, continuing share of the future.
-        self.const = np.ascontiguousarray((1.0 - c) * r + c * self.v_max)
-        self.coef = np.ascontiguousarray((1.0 - c) * self.gamma * (1.0 - p_end))
+        self.const = np.ascontiguousarray(const)
+        self.coef = np.ascontiguousarray(coef)
 
     def initial(self, q0: np.ndarray | None = None) -> np.ndarray:
         """A fresh value table: a copy of ``q0`` (N, A), or V_MAX everywhere (optimistic)."""
@@ -110,10 +140,10 @@ class GridBackup:
 def solve_grid(grid: Grid, next_states: np.ndarray, reward: np.ndarray, terminal: np.ndarray,
                uncertainty: np.ndarray, gamma: float, v_max: float,
                q0: np.ndarray | None = None, tol: float = 1e-6,
-               max_sweeps: int = 10_000) -> GridSolution:
+               max_sweeps: int = 10_000, hold: int = 1) -> GridSolution:
     """Solve the grid backup (see the module doc) from ``q0`` (default V_MAX everywhere)."""
     t0 = time.perf_counter()
-    backup = GridBackup(grid, next_states, reward, terminal, uncertainty, gamma, v_max)
+    backup = GridBackup(grid, next_states, reward, terminal, uncertainty, gamma, v_max, hold)
     q = backup.initial(q0)
     sweeps, residual = backup.sweep(q, tol=tol, max_sweeps=max_sweeps)
     return GridSolution(q, sweeps, residual, time.perf_counter() - t0)
@@ -181,3 +211,77 @@ def _gauss_seidel(q: np.ndarray, succ_base: np.ndarray, succ_frac: np.ndarray,
         if delta < tol:
             break
     return sweeps, residual
+
+
+@nb.njit(cache=True)
+def _held_backups(nodes: np.ndarray, change: np.ndarray, reward: np.ndarray,
+                  terminal: np.ndarray, uncertainty: np.ndarray, lows: np.ndarray,
+                  highs: np.ndarray, spacing: np.ndarray, counts: np.ndarray,
+                  strides: np.ndarray, offsets: np.ndarray, gamma: float, v_max: float,
+                  hold: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                      np.ndarray]:  # pragma: no cover - compiled
+    """Each pair's held backup (module doc): the state reached, const, coef, steps made.
+    ``change`` (N, A, D) is the model's predicted change of state at each node."""
+    n, na, d = change.shape
+    k = 1 << d
+    succ = np.empty((n, na, d))
+    const = np.empty((n, na))
+    coef = np.empty((n, na))
+    steps = np.empty((n, na), dtype=np.int64)
+    idx = np.empty(k, dtype=np.int64)
+    w = np.empty(k)
+    frac = np.empty(d)
+    x = np.empty(d)
+    move = np.empty(d)
+    for i in range(n):
+        for a in range(na):
+            for j in range(d):
+                x[j] = nodes[i, j]
+                move[j] = change[i, a, j]
+            r = reward[i, a]
+            p = terminal[i, a]
+            c = uncertainty[i, a]
+            acc = 0.0
+            carry = 1.0
+            made = 0
+            while True:
+                acc += carry * ((1.0 - c) * r + c * v_max)
+                carry *= (1.0 - c) * gamma * (1.0 - p)
+                moved = 0.0
+                still = True
+                for j in range(d):
+                    y = min(max(x[j] + move[j], lows[j]), highs[j])
+                    if y != x[j]:
+                        still = False
+                    x[j] = y
+                    if spacing[j] > 0.0:
+                        moved = max(moved, abs(y - nodes[i, j]) / spacing[j])
+                made += 1
+                # A fixed point of the model (nothing moves, or the box's wall holds it)
+                # gains nothing from more steps: its self-loop solves to the same value.
+                if made >= hold or moved >= 1.0 or carry == 0.0 or still:
+                    break
+                # The model between nodes: its node predictions blended at x.
+                base = point_cell(x, lows, spacing, counts, strides, frac)
+                corner_weights(base, frac, offsets, idx, w)
+                r = 0.0
+                p = 0.0
+                c = 0.0
+                for j in range(d):
+                    move[j] = 0.0
+                for q in range(k):
+                    wq = w[q]
+                    if wq == 0.0:
+                        continue
+                    row = idx[q]
+                    r += wq * reward[row, a]
+                    p += wq * terminal[row, a]
+                    c += wq * uncertainty[row, a]
+                    for j in range(d):
+                        move[j] += wq * change[row, a, j]
+            for j in range(d):
+                succ[i, a, j] = x[j]
+            const[i, a] = acc
+            coef[i, a] = carry
+            steps[i, a] = made
+    return succ, const, coef, steps

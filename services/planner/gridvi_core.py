@@ -24,6 +24,9 @@ class GridVIOptions:
 
     max_sweeps: int = option(2_000, "sweeps per model at most (a budgeted solve stops there)",
                              ge=1)
+    hold: int = option(64, "the most steps a node's backup holds its action, following the "
+                           "model until the state has crossed one node spacing (1: the "
+                           "one-step backup)", ge=1)
 
 
 class GridVICore:
@@ -73,7 +76,7 @@ class GridVICore:
         same_grid = self.model is not None and self.model.grid == new.grid
         self.model = new
         self.backup = GridBackup(new.grid, new.next_states, new.reward, new.terminal,
-                                 new.uncertainty, self.gamma, self.v_max)
+                                 new.uncertainty, self.gamma, self.v_max, self.options.hold)
         if not same_grid:
             self.q = self.backup.initial()
         self._solved = False

@@ -142,3 +142,74 @@ def test_bad_arrays_are_refused_with_their_name(change: dict[str, object], messa
     args.update(change)
     with pytest.raises(ValueError, match=message):
         solve_grid(grid, **args)  # type: ignore[arg-type]
+
+
+def drift(quarter: float = 0.25, c: float = 0.0) -> tuple[Grid, np.ndarray, np.ndarray,
+                                                         np.ndarray, np.ndarray]:
+    """Nodes 0..4 on a line; action 0 moves right by ``quarter`` of a node spacing a step,
+    action 1 does nothing; -1 a step everywhere, uncertainty ``c`` everywhere."""
+    grid = Grid([0.0], [4.0], [5])
+    x = grid.nodes()[:, 0]
+    succ = np.stack([np.minimum(x + quarter, 4.0), x], axis=1)[:, :, None]
+    reward = np.full((5, 2), -1.0)
+    return grid, succ, reward, np.zeros((5, 2)), np.full((5, 2), c)
+
+
+def test_holding_follows_the_model_until_one_node_spacing_is_crossed() -> None:
+    grid, succ, reward, terminal, unc = drift()
+    backup = GridBackup(grid, succ, reward, terminal, unc, GAMMA, v_max=0.0, hold=10)
+    # Four quarter steps reach the next node exactly: the rewards of those four steps,
+    # then gamma^4 of the value there.
+    assert backup.steps[0, 0] == 4
+    assert backup.const[0, 0] == pytest.approx(-(1 + GAMMA + GAMMA**2 + GAMMA**3))
+    assert backup.coef[0, 0] == pytest.approx(GAMMA**4)
+    base, frac = grid.cells(np.array([[1.0]]))
+    assert backup.succ_base[0, 0] == base[0] and backup.succ_frac[0, 0, 0] == frac[0, 0]
+    # Doing nothing is a fixed point: one step, the one-step backup's own self-loop.
+    assert backup.steps[0, 1] == 1
+    assert backup.const[0, 1] == -1.0 and backup.coef[0, 1] == pytest.approx(GAMMA)
+    # Against the wall at 4 the move is clipped away: one step.
+    assert backup.steps[4, 0] == 1
+
+
+def test_hold_caps_the_steps_and_one_is_the_one_step_backup() -> None:
+    grid, succ, reward, terminal, unc = drift()
+    two = GridBackup(grid, succ, reward, terminal, unc, GAMMA, v_max=0.0, hold=2)
+    assert two.steps[0, 0] == 2 and two.coef[0, 0] == pytest.approx(GAMMA**2)
+    assert two.succ_frac[0, 0, 0] == pytest.approx(0.5)
+    one = GridBackup(grid, succ, reward, terminal, unc, GAMMA, v_max=0.0, hold=1)
+    assert one.steps.max() == 1 and one.succ_frac[0, 0, 0] == pytest.approx(0.25)
+    for bad in (0, -3, 1.5, True):
+        with pytest.raises(ValueError, match="hold"):
+            GridBackup(grid, succ, reward, terminal, unc, GAMMA, v_max=0.0, hold=bad)
+
+
+def test_held_steps_fold_the_uncertainty_blend_at_every_step() -> None:
+    # c = 0.5 everywhere, V_MAX 10: each step adds carry * (0.5 * -1 + 0.5 * 10) and
+    # multiplies the carry by 0.5 * gamma.
+    grid, succ, reward, terminal, unc = drift(c=0.5)
+    backup = GridBackup(grid, succ, reward, terminal, unc, GAMMA, v_max=10.0, hold=10)
+    ratio = 0.5 * GAMMA
+    assert backup.const[0, 0] == pytest.approx(4.5 * sum(ratio**k for k in range(4)))
+    assert backup.coef[0, 0] == pytest.approx(ratio**4)
+
+
+def test_held_backups_solve_a_slow_drift_exactly_at_the_nodes() -> None:
+    # Right moves a quarter spacing a step toward the wall at 4, rewarded -x (linear, so
+    # the interpolated rewards between nodes are exact); at the wall it stays, worth
+    # -4 / (1 - gamma). From node i the exact value sums the 4 (4 - i) steps before the
+    # wall. A one-step backup blurs it: the interpolation lets value leak back from each
+    # cell's far node.
+    grid = Grid([0.0], [4.0], [5])
+    x = grid.nodes()[:, 0]
+    succ = (x + 0.25)[:, None, None]  # the grid clips the wall node's move (and the path's)
+    reward = -x[:, None]
+    unc = np.zeros((5, 1))
+    wall = -4.0 / (1 - GAMMA)
+    exact = [sum(GAMMA**k * -(i + k / 4) for k in range(4 * (4 - i)))
+             + GAMMA ** (4 * (4 - i)) * wall for i in range(5)]
+    held = solve_grid(grid, succ, reward, np.zeros((5, 1)), unc, GAMMA, 0.0, tol=1e-12,
+                      hold=8)
+    assert np.allclose(held.q[:, 0], exact, atol=1e-8)
+    one = solve_grid(grid, succ, reward, np.zeros((5, 1)), unc, GAMMA, 0.0, tol=1e-12)
+    assert abs(one.q[0, 0] - exact[0]) > 0.1
