@@ -23,7 +23,9 @@ class Figure:
     seeds: int  # default seeds 1..seeds
     episodes: int  # default episodes per run
     max_steps: int  # per-episode step cap
-    rollouts: int = 1  # budgeted: planning updates per action (runs are --local)
+    # Budgeted planning updates per action (runs are --local), as `rtmba experiment
+    # --rollouts` takes them: a count, or a default with per-agent counts ("1,texplore=100").
+    rollouts: str = "1"
     notes: str = ""  # where the matrix departs from the publication's, and why
     # `rtmba experiment --env-opt` values, [ENV:]KEY=VALUE: the publication's task variants.
     env_options: tuple[str, ...] = ()
@@ -34,6 +36,11 @@ class Figure:
 
     def domain(self, env: str) -> Domain:
         return next(d for d in self.domains if d.env == env)
+
+
+# GP-RMAX with the publication's exploration whatever the env (the default chooses none on
+# avoidance tasks: services/learner/gp_learner.py, is_avoidance_task).
+EXPLORING = "gp-rmax:exploration=gp"
 
 
 def _gp_rmax() -> Figure:
@@ -50,21 +57,31 @@ def _gp_rmax() -> Figure:
         claims=(
             Claim("GP-RMAX with exploration on Mountain Car averages under 300 steps per "
                   "episode over episodes 11-20",
-                  mean_below("gp-rmax", mountaincar, 11, 20, 300)),
+                  mean_below(EXPLORING, mountaincar, 11, 20, 300)),
             Claim("GP-RMAX with exploration is ahead of SARSA(lambda) with tile coding on "
                   "every domain by episode 20",
-                  ahead("gp-rmax", "sarsa", domains, 11, 20)),
+                  ahead(EXPLORING, "sarsa", domains, 11, 20)),
             Claim("exploration helps: GP-RMAX with exploration beats GP-RMAX without it on "
                   "Mountain Car",
-                  ahead("gp-rmax", "gp-rmax:exploration=none", (mountaincar,), 11, 20)),
+                  ahead(EXPLORING, "gp-rmax:exploration=none", (mountaincar,), 11, 20)),
+            Claim("(rtmba) GP-RMAX with its defaults (exploration chosen from the env's "
+                  "declared reward) is ahead of SARSA(lambda) on every domain by episode 20",
+                  ahead("gp-rmax", "sarsa", domains, 11, 20)),
+            Claim("(rtmba) GP-RMAX with its defaults is ahead of TEXPLORE on every domain by "
+                  "episode 20",
+                  ahead("gp-rmax", "texplore", domains, 11, 20)),
         ),
-        agents=("gp-rmax", "gp-rmax:exploration=none", "gp-rmax:exploration=grid", "sarsa"),
+        # The defaults, then the publication's three GP-RMAX variants and its baseline, and
+        # TEXPLORE (rtmba's default agent, its defaults: 100 UCT rollouts an action).
+        agents=("gp-rmax", EXPLORING, "gp-rmax:exploration=none", "gp-rmax:exploration=grid",
+                "sarsa", "texplore"),
         domains=domains,
         seeds=5,
         episodes=20,
         max_steps=1000,
         # The standard tasks: noiseless, Mountain Car from rest in the valley.
         env_options=("deterministic=true", "mountaincar:start=valley"),
+        rollouts="1,texplore=100",
         notes="Episodes are capped at 1000 steps on every domain; the publication ran the "
               "pendulum's and the bicycle's episodes for up to 3000. The shorter horizon keeps "
               "the default run within about an hour here; on those two, 1000 steps is "

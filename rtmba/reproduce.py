@@ -164,7 +164,7 @@ def write_claims(matrix: Matrix, verdicts: Sequence[Verdict], out_dir: Path,
     lines = [f"# {f.name}: {f.title}", "", f"Source: {f.source}.", "",
              f"Runs: agents {', '.join(matrix.agents)}; envs {', '.join(matrix.envs)}; "
              f"{seeds_text(matrix.seeds)}; {matrix.episodes} episodes of at most {f.max_steps} "
-             f"steps; budgeted, {f.rollouts} planning update(s) per action, one process per "
+             f"steps; budgeted, planning updates per action {f.rollouts}, one process per "
              "run (`rtmba experiment --local`).", ""]
     if not_run:
         lines += [f"Envs not run (`--envs`): {', '.join(not_run)}; claims about them are "

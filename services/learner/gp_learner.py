@@ -48,10 +48,11 @@ from shared.options import option
 from shared.snapshots.grid_model import GridModel
 from shared.transition import Transition
 
-# Default node budget per state dimension count: a 2-D task gets 50 x 50; beyond, 10,000
-# nodes (10^4 in 4-D), where a full solve still takes well under a second here.
+# Default node budget per state dimension count: a 2-D task gets 49 x 49 (the grid's counts
+# are odd); beyond, 14,641 nodes (11^4 in 4-D: 9^4 left Acrobot's resting arm between nodes,
+# stuck there on every seed measured; an 11^4 sweep takes 10-20 ms with 5 actions here).
 DEFAULT_NODES_2D = 2_500
-DEFAULT_NODES = 10_000
+DEFAULT_NODES = 14_641
 FIRST_REFIT = 8  # hyperparameters chosen at 8, 16, 32, ... points
 REFITS_KEPT = 100  # the record of the last refits finished (``finished_refits``)
 
@@ -78,16 +79,18 @@ class GPOptions:
         "ard", "covariance: one length-scale (isotropic), one per input (ard), or low rank "
                "plus diagonal (lowrank)")
     rank: int = option(1, "lowrank: the rank of the correlated part", ge=1)
-    exploration: Literal["gp", "grid", "none"] = option(
-        "gp", "where the planner is optimistic: the processes' variance (gp), grid cells "
-              "visited fewer than known_count times (grid), nowhere (none)")
+    exploration: Literal["auto", "gp", "grid", "none"] = option(
+        "auto", "where the planner is optimistic: the processes' variance (gp), grid cells "
+                "visited fewer than known_count times (grid), nowhere (none); auto: gp, "
+                "but none where the env declares a reward under which every step that "
+                "does not end the episode earns the most (an avoidance task)")
     known_uncertainty: float = option(0.1, "gp exploration: an uncertainty at or below this "
                                            "is known (0); above, rescaled to [0, 1]",
                                       ge=0, lt=1)
     known_count: int = option(1, "grid exploration: visits of a cell and action that make "
                                  "it known", ge=1)
     grid_nodes: int | None = option(None, "the planning grid's node budget (auto: 2,500 "
-                                          "for 2 features or fewer, else 10,000)", ge=2)
+                                          "for 2 features or fewer, else 14,641)", ge=2)
     max_points: int = option(300, "training points kept per action (the oldest go first)",
                              ge=4)
     refit_every: int = option(100, "hyperparameters chosen again after this many new points "
@@ -106,6 +109,38 @@ class GPOptions:
                                            "experience is not added", ge=0, le=1)
 
 
+def chosen_exploration(spec: EnvSpec, asked: str, nodes: FloatArray) -> str:
+    """``asked``, with auto resolved from the env's description: none for an avoidance
+    task (:func:`is_avoidance_task`), else gp."""
+    if asked != "auto":
+        return asked
+    return "none" if is_avoidance_task(spec, nodes) else "gp"
+
+
+def is_avoidance_task(spec: EnvSpec, nodes: FloatArray) -> bool:
+    """True when the env declares its reward and, at every grid node and action, a step
+    that does not end the episode earns ``reward_max`` (balance, do not fall).
+
+    There optimism misleads: R-Max's value of an unknown pair, V_MAX, is the value of
+    never failing, so every uncertain pair looks as good as perfect balance, and whenever
+    the model's own estimate of balancing falls short of perfect (it always does, a little)
+    the agent leaves what it can do for what it does not know, and falls. Measured on the
+    bicycle (3 seeds, episodes 11-20): 85 steps balanced with gp exploration, 935 without.
+    Where reward_max comes only with the end of the episode (a goal: Mountain Car,
+    Acrobot), optimism is what finds the goal: Acrobot without it settled at rest on both
+    seeds measured. An env without a declared reward gets gp (the published method)."""
+    model = spec.reward_model
+    if model is None:
+        return False
+    for a in range(spec.num_actions):
+        acts = np.full(len(nodes), a)
+        reward, p_end = model.evaluate(nodes, acts, nodes)
+        going_on = np.asarray(p_end) < 1.0
+        if np.any(np.asarray(reward)[going_on] < spec.reward_max):
+            return False
+    return True
+
+
 class GPModelLearner:
     """GP-RMAX's learner behind the learner service's interface: its model goes to the grid
     value-iteration planner."""
@@ -120,6 +155,7 @@ class GPModelLearner:
         self.options = options
         budget = options.grid_nodes or (DEFAULT_NODES_2D if spec.dim <= 2 else DEFAULT_NODES)
         self.grid = Grid.for_spec(spec, budget)
+        self.exploration = chosen_exploration(spec, options.exploration, self.grid.nodes())
         self.node_points = GridPoints.from_axes(self.grid.axes())
         self.nodes = self.node_points.values
         self.lows = np.array([f.min for f in spec.features], dtype=np.float64)
@@ -340,7 +376,7 @@ class GPModelLearner:
 
     def uncertainty(self) -> np.ndarray:
         """(N, A) in [0, 1]: how unknown each node's pair is, by ``exploration``."""
-        kind = self.options.exploration
+        kind = self.exploration
         if kind == "none":
             return np.zeros_like(self.gp_uncertainty)
         if kind == "grid":

@@ -128,6 +128,26 @@ def test_no_exploration_is_certain_everywhere() -> None:
     assert np.all(gp.uncertainty() == 0.0)
 
 
+FALL = RewardModel(reward="where(y[0] < 0.05, -1, 0)", terminal="y[0] < 0.05")
+
+
+def test_auto_exploration_is_gp_for_a_goal_and_none_for_an_avoidance_task() -> None:
+    # Goal: -1 a step until x reaches 0.95 (reward_max only with the end): optimism finds it.
+    assert learner(line_spec(GOAL)).exploration == "gp"
+    # Avoidance: 0 a step until x falls below 0.05: every step that goes on earns
+    # reward_max, so an unknown pair's V_MAX is the value of never falling.
+    fall = learner(line_spec(FALL))
+    assert fall.exploration == "none" and np.all(fall.uncertainty() == 0.0)
+    # The same task with one node where going on costs: not an avoidance task.
+    costly = RewardModel(reward="where(y[0] < 0.05, -1, where(x[1] > 0.99, -0.5, 0))",
+                         terminal="y[0] < 0.05")
+    assert learner(line_spec(costly)).exploration == "gp"
+    # Without a declared reward (learned), and whenever asked for: as asked.
+    assert learner(line_spec()).exploration == "gp"
+    assert learner(line_spec(FALL), exploration="gp").exploration == "gp"
+    assert learner(line_spec(GOAL), exploration="none").exploration == "none"
+
+
 def test_a_feature_without_finite_range_is_refused() -> None:
     spec = line_spec(GOAL)
     with pytest.raises(ValueError, match="no finite range|finite"):

@@ -21,15 +21,19 @@ from rtmba.reproduce_plot import draw_figure
 
 FIGURE = FIGURES["gp-rmax"]
 NONE = "gp-rmax:exploration=none"
+GP = "gp-rmax:exploration=gp"
 
 # Per env and agent, each seed's mean steps over episodes 11-20 (two seeds each).
 WINDOW_MEANS = {
     ("mountaincar", "gp-rmax"): (200, 300),
+    ("mountaincar", GP): (200, 300),
     ("mountaincar", NONE): (700, 800),
     ("mountaincar", "sarsa"): (700, 800),
     ("pendulum", "gp-rmax"): (900, 1000),
+    ("pendulum", GP): (900, 1000),
     ("pendulum", "sarsa"): (100, 200),
     ("acrobot", "gp-rmax"): (300, 400),
+    ("acrobot", GP): (300, 400),
     ("acrobot", "sarsa"): (500, 600),
 }
 
@@ -79,7 +83,9 @@ def test_an_env_outside_the_figure_is_refused(capsys: pytest.CaptureFixture[str]
 
 
 def test_the_gp_rmax_entry() -> None:
-    assert FIGURE.agents == ("gp-rmax", NONE, "gp-rmax:exploration=grid", "sarsa")
+    assert FIGURE.agents == ("gp-rmax", GP, NONE, "gp-rmax:exploration=grid", "sarsa",
+                             "texplore")
+    assert FIGURE.rollouts == "1,texplore=100"
     assert FIGURE.envs == ("mountaincar", "pendulum", "acrobot", "bicycle")
     assert [FIGURE.domain(e).better for e in FIGURE.envs] == ["lower", "higher", "lower",
                                                               "higher"]
@@ -89,7 +95,8 @@ def test_the_gp_rmax_entry() -> None:
 
 def test_claims_on_hand_made_results(tmp_path: Path) -> None:
     rows = read_rows(write_results(tmp_path / "results.csv"))
-    below, ahead_of_sarsa, exploration = (c.check(rows) for c in FIGURE.claims)
+    below, ahead_of_sarsa, exploration, defaults_ahead, over_texplore = (
+        c.check(rows) for c in FIGURE.claims)
     # (1) per-seed means 200 and 300: 250 < 300
     assert below.reproduced is True
     assert below.stats["mountaincar.mean"] == 250
@@ -111,6 +118,10 @@ def test_claims_on_hand_made_results(tmp_path: Path) -> None:
     assert ahead_of_sarsa.reproduced is False
     assert "acrobot: lower mean but p = 0.106, not < 0.05" in ahead_of_sarsa.why
     assert "bicycle not run" in ahead_of_sarsa.why
+    # (4) the defaults' runs are the same numbers here; (5) TEXPLORE was not run
+    assert defaults_ahead.reproduced is False
+    assert defaults_ahead.stats["pendulum.p"] == pytest.approx(p_pendulum, rel=1e-9)
+    assert over_texplore.reproduced is None and "texplore not run" in over_texplore.why
 
 
 def test_a_claim_on_an_env_not_run_is_not_checked(tmp_path: Path) -> None:
@@ -124,7 +135,7 @@ def test_a_claim_on_an_env_not_run_is_not_checked(tmp_path: Path) -> None:
 
 def test_too_few_episodes_are_not_checked(tmp_path: Path) -> None:
     rows = read_rows(write_results(tmp_path / "results.csv", episodes=2))
-    for claim in FIGURE.claims:
+    for claim in FIGURE.claims[:4]:  # the fifth needs TEXPLORE, not in these results
         verdict = claim.check(rows)
         assert verdict.reproduced is None
         assert "has 2 episodes, the claim needs episodes 11-20" in verdict.why
@@ -147,10 +158,10 @@ def test_report_writes_the_claims_table(tmp_path: Path) -> None:
     assert "Envs not run (`--envs`): bicycle" in md
     assert "| GP-RMAX with exploration on Mountain Car averages under 300 steps per episode " \
            "over episodes 11-20 |" in md
-    assert md.count("| reproduced |") == 2 and md.count("| not reproduced |") == 1
+    assert md.count("| reproduced |") == 2 and md.count("| not reproduced |") == 2
     assert "![gp-rmax](gp-rmax.png)" in md
     claims = json.loads((tmp_path / "claims.json").read_text())
-    assert [c["reproduced"] for c in claims["claims"]] == [True, False, True]
+    assert [c["reproduced"] for c in claims["claims"]] == [True, False, True, False, None]
     assert claims["runs"]["envs_not_run"] == ["bicycle"]
     assert (tmp_path / "gp-rmax.png").exists()
 
@@ -196,12 +207,12 @@ def test_reproduce_end_to_end(tmp_path: Path) -> None:
     assert (out / "gp-rmax.png").exists()
     assert {r.agent for r in read_rows(out / "runs" / "results.csv")} == {"gp-rmax", "sarsa"}
     claims = json.loads((out / "claims.json").read_text())
-    # two episodes reach no claim's window: all three are not checked
-    assert [c["verdict"] for c in claims["claims"]] == ["not checked"] * 3
+    # two episodes reach no claim's window (nor were all agents run): none is checked
+    assert [c["verdict"] for c in claims["claims"]] == ["not checked"] * 5
     md = (out / "claims.md").read_text()
     assert "Envs not run (`--envs`): pendulum, acrobot, bicycle" in md
-    assert "Agents not run (`--agents`): gp-rmax:exploration=none, " \
-           "gp-rmax:exploration=grid" in md
+    assert "Agents not run (`--agents`): gp-rmax:exploration=gp, gp-rmax:exploration=none, " \
+           "gp-rmax:exploration=grid, texplore" in md
     # a second run finds both runs done and runs nothing
     again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0
