@@ -80,18 +80,24 @@ class Grid:
     # -- construction --------------------------------------------------------------------
 
     @classmethod
-    def for_spec(cls, spec: EnvSpec, max_nodes: int = DEFAULT_MAX_NODES) -> Grid:
+    def for_spec(cls, spec: EnvSpec, max_nodes: int = DEFAULT_MAX_NODES,
+                 centred: bool = False) -> Grid:
         """A grid over ``spec``'s feature box of at most ``max_nodes`` nodes.
 
         A discrete feature gets one node per integer in its range. The continuous features
-        share what the discrete ones leave of the budget equally: the largest odd count n
-        with n**k nodes fitting, k the number of continuous features (2 when not even 3**k
-        fits). Odd, so that a node sits at the middle of each range, where a control task's
-        rest or target state usually is (an upright pole, a hanging arm at rest): measured
-        on Acrobot, 10 nodes a dimension left the resting arm mid-cell, its values a blend
-        of 16 nodes half a cell away, and the agent settled there for good on every seed;
-        11 put a node on it and it reached the goal. A constant continuous feature (min ==
-        max) gets one node and no share."""
+        share what the discrete ones leave of the budget equally: the largest count n (at
+        least 2) with n**k nodes fitting, k the number of continuous features; ``centred``:
+        the largest odd one (2 when not even 3**k fits), so that a node sits at the middle
+        of each range. A constant continuous feature (min == max) gets one node and no
+        share.
+
+        Where the middle of the box is a stable rest (Acrobot's hanging arm), a node there
+        helps: with 10 nodes a dimension the resting arm sat mid-cell, its values a blend of
+        16 nodes half a cell away, and the agent settled there for good; with 11 it swung
+        up. Where it is an unstable balance (the bicycle upright), a node there hurts: the
+        model's exact equilibrium is a node that never falls, and the interpolation spreads
+        that perfect value to the states around it, which do fall (the bicycle balanced
+        about 160 steps with 9^4 or 11^4 nodes, 800-1,000 with 10^4)."""
         if max_nodes < 1:
             raise ValueError(f"max_nodes must be at least 1, got {max_nodes}")
         d = spec.dim
@@ -125,7 +131,7 @@ class Grid:
                     f"feature, {k} of them, times {fixed} for the discrete ones), more than "
                     f"max_nodes = {max_nodes}")
             per = _largest_root(budget, k)
-            if per % 2 == 0 and per > 2:
+            if centred and per % 2 == 0 and per > 2:
                 per -= 1
             counts[shared] = per
         return cls(lows, highs, counts)

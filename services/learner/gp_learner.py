@@ -48,9 +48,9 @@ from shared.options import option
 from shared.snapshots.grid_model import GridModel
 from shared.transition import Transition
 
-# Default node budget per state dimension count: a 2-D task gets 49 x 49 (the grid's counts
-# are odd); beyond, 14,641 nodes (11^4 in 4-D: 9^4 left Acrobot's resting arm between nodes,
-# stuck there on every seed measured; an 11^4 sweep takes 10-20 ms with 5 actions here).
+# Default node budget per state dimension count: a 2-D task gets 50 x 50 (49 x 49 centred);
+# beyond, 14,641 nodes: 11^4 in 4-D for a goal task (9^4 and 10^4 left Acrobot's resting arm
+# off a node, stuck there), 10^4 for an avoidance task (Grid.for_spec says why).
 DEFAULT_NODES_2D = 2_500
 DEFAULT_NODES = 14_641
 FIRST_REFIT = 8  # hyperparameters chosen at 8, 16, 32, ... points
@@ -109,12 +109,12 @@ class GPOptions:
                                            "experience is not added", ge=0, le=1)
 
 
-def chosen_exploration(spec: EnvSpec, asked: str, nodes: FloatArray) -> str:
+def chosen_exploration(spec: EnvSpec, asked: str, avoidance: bool) -> str:
     """``asked``, with auto resolved from the env's description: none for an avoidance
     task (:func:`is_avoidance_task`), else gp."""
     if asked != "auto":
         return asked
-    return "none" if is_avoidance_task(spec, nodes) else "gp"
+    return "none" if avoidance else "gp"
 
 
 def is_avoidance_task(spec: EnvSpec, nodes: FloatArray) -> bool:
@@ -154,8 +154,11 @@ class GPModelLearner:
         self.spec = spec
         self.options = options
         budget = options.grid_nodes or (DEFAULT_NODES_2D if spec.dim <= 2 else DEFAULT_NODES)
-        self.grid = Grid.for_spec(spec, budget)
-        self.exploration = chosen_exploration(spec, options.exploration, self.grid.nodes())
+        # A goal task's grid gets a node at the middle of each range (its rest state
+        # usually), an avoidance task's not (the balance it keeps is unstable): Grid.for_spec.
+        avoidance = is_avoidance_task(spec, Grid.for_spec(spec, budget).nodes())
+        self.grid = Grid.for_spec(spec, budget, centred=not avoidance)
+        self.exploration = chosen_exploration(spec, options.exploration, avoidance)
         self.node_points = GridPoints.from_axes(self.grid.axes())
         self.nodes = self.node_points.values
         self.lows = np.array([f.min for f in spec.features], dtype=np.float64)

@@ -110,10 +110,13 @@ def test_for_spec_gives_discrete_features_a_node_per_value_and_shares_the_rest()
     g = Grid.for_spec(s, max_nodes=1000)  # 4 gears leave 250: 15 * 15 = 225 <= 250 < 16 * 16
     assert g.counts.tolist() == [4, 15, 15] and g.size == 900
     assert g.lows.tolist() == [0.0, -1.0, -2.0] and g.highs.tolist() == [3.0, 1.0, 2.0]
-    # 100 fits 10 * 10, but the count is odd: 9, a node at each range's middle.
-    assert Grid.for_spec(s, max_nodes=400).counts.tolist() == [4, 9, 9]
-    assert Grid.for_spec(s, max_nodes=400).axes()[1][4] == 0.0
-    assert Grid.for_spec(s, max_nodes=35).counts.tolist() == [4, 2, 2]  # 3 * 3 does not fit
+    assert Grid.for_spec(s, max_nodes=400).counts.tolist() == [4, 10, 10]  # exact square
+    assert 0.0 not in Grid.for_spec(s, max_nodes=400).axes()[1]
+    # Centred: 100 fits 10 * 10, but the count is odd: 9, a node at each range's middle.
+    centred = Grid.for_spec(s, max_nodes=400, centred=True)
+    assert centred.counts.tolist() == [4, 9, 9] and centred.axes()[1][4] == 0.0
+    assert Grid.for_spec(s, max_nodes=35, centred=True).counts.tolist() == [4, 2, 2]
+    assert Grid.for_spec(s, max_nodes=36, centred=True).counts.tolist() == [4, 3, 3]
     assert Grid.for_spec(s, max_nodes=16).counts.tolist() == [4, 2, 2]
     with pytest.raises(ValueError, match="at least 16 nodes"):
         Grid.for_spec(s, max_nodes=15)
@@ -122,8 +125,9 @@ def test_for_spec_gives_discrete_features_a_node_per_value_and_shares_the_rest()
 def test_for_spec_with_only_continuous_or_only_discrete_features() -> None:
     cont = spec(*(FeatureSpec(name=f"x{i}", min=0, max=1, discrete=False) for i in range(4)))
     assert Grid.for_spec(cont, max_nodes=20**4 - 1).counts.tolist() == [19] * 4
-    assert Grid.for_spec(cont, max_nodes=21**4 - 1).counts.tolist() == [19] * 4
-    assert Grid.for_spec(cont, max_nodes=21**4).counts.tolist() == [21] * 4
+    assert Grid.for_spec(cont, max_nodes=20**4).counts.tolist() == [20] * 4
+    assert Grid.for_spec(cont, max_nodes=21**4 - 1, centred=True).counts.tolist() == [19] * 4
+    assert Grid.for_spec(cont, max_nodes=21**4, centred=True).counts.tolist() == [21] * 4
     # A discrete feature's nodes are the integers inside its bounds.
     disc = spec(FeatureSpec(name="n", min=0.5, max=3.2), FeatureSpec(name="m", min=0, max=1))
     g = Grid.for_spec(disc, max_nodes=6)
