@@ -129,6 +129,9 @@ class LocalRun:
             states, q = root[None, :], self.learner.q_values(root[None, :])
             full = False
         else:
+            begin_episode = getattr(self.planner, "begin_episode", None)
+            if begin_episode is not None:  # a core whose model is drawn per episode
+                begin_episode(obs.episode)
             observe_pair = getattr(self.planner, "observe_pair", None)
             pairs, self.pairs = self.pairs, []
             if observe_pair is not None:

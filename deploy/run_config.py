@@ -162,7 +162,23 @@ def checked(config: Config, planner_chosen: str | None) -> Config:
     data["planner"]["options"] = planner_table
     if resolved.planner is not None:
         data["planner"]["algorithm"] = resolved.planner
+    _apply_real_action_rule(data["actor"], resolved.planner_options)
     return build(data, "rtmba run")
+
+
+def _apply_real_action_rule(actor: dict[str, Any], planner_options: Any) -> None:
+    """A planner exploration that explores through the real action (TEXPLORE's epsilon,
+    boltzmann) sets the actor's choice, where every real action is made, in real time and
+    budgeted, on the bus and in one process. ConfigError when the actor was told otherwise."""
+    rule_of = getattr(planner_options, "real_action_rule", None)
+    rule = rule_of() if rule_of is not None else None
+    if rule is None:
+        return
+    told = actor.get("exploration", "greedy")
+    if told not in ("greedy", rule.exploration):
+        raise ConfigError(f"planner.options exploration {rule.exploration} chooses the real "
+                          f"action, but actor.exploration is {told}: set one of them")
+    actor.update(exploration=rule.exploration, epsilon=rule.epsilon, tau=rule.tau)
 
 
 def resume_from_args(args: argparse.Namespace) -> int:

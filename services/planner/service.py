@@ -174,6 +174,9 @@ class PlannerService:
                 root_seq = root_obs.seq
                 root_changed = root_seq != self._root_seen
                 self._root_seen = root_seq
+                begin_episode = getattr(self.core, "begin_episode", None)
+                if begin_episode is not None:  # a core whose model is drawn per episode
+                    begin_episode(root_obs.episode)
             started = time.perf_counter()
             rows = self.core.step(root, root_changed, changed, self.period_s,
                                   history=root_history)

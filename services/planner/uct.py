@@ -34,9 +34,18 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 
+from services.planner.tree_models import (
+    MODELS,
+    draw_index,
+    draw_trees,
+    one_tree_per_output,
+    tree_distribution,
+    tree_mean,
+    tree_view,
+)
 from shared.choice import explore
 from shared.description import EnvSpec
-from shared.forest.format import ForestSnapshot
+from shared.forest.format import ForestArrays, ForestSnapshot
 from shared.forest.inference import (
     NO_DATA_REWARD,
     novelty_distance,
@@ -92,11 +101,18 @@ class Exploration:
     # Light World's 17 features the novelty alone can be worth 51 a step against the task's
     # +10 and drowns it.
     vanir_scale: str = "mean"
+    # What rollouts plan on (see services/planner/tree_models.py): "average", the forest's
+    # averaged prediction; "sampled" (Bayesian-DP-like), per output one tree drawn at each
+    # episode's start; "optimistic" (BOSS-like), at each step the tree whose outcome is
+    # worth the most.
+    model: str = "average"
 
     def __post_init__(self) -> None:
         if self.vanir_scale not in VANIR_SCALES:
             raise ValueError(f"vanir_scale must be one of {', '.join(VANIR_SCALES)}, "
                              f"got {self.vanir_scale!r}")
+        if self.model not in MODELS:
+            raise ValueError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
 
 
 def resolve_nstates(nstates: Any, dim: int) -> list[int]:
@@ -139,6 +155,7 @@ class SearchParams(NamedTuple):
     ee_noop: float
     ee_terminal: bool
     ee_known: bool
+    optimistic: bool  # BOSS-like: each step takes the best tree's outcome
 
 
 class StateKey(NamedTuple):
@@ -437,8 +454,91 @@ def _fill(sid, a, params, key, table, pool, forest, seen, counters, scratch):
     table.pred_version[sid, a] = counters[MODEL_VERSION]
 
 
+@nb.njit(cache=True, inline="always")
+def _landing_value(s, s_try, a, n_hist, key, keymap, q, lows, highs, s_land):
+    """max_a Q of the state a rollout lands in (into ``s_land``) from ``s`` when the
+    features come out as ``s_try[:dim]`` (out of bounds: the features stay put; the action
+    enters the history); 0, a new state's value, when the search table does not hold it."""
+    dim = lows.size
+    s_land[:] = s_try
+    for f in range(dim):
+        if s_try[f] < lows[f] - OUT_OF_BOUNDS_EPS or s_try[f] > highs[f] + OUT_OF_BOUNDS_EPS:
+            s_land[:dim] = s[:dim]
+            break
+    if n_hist > 0:
+        for k in range(n_hist - 1, 0, -1):
+            s_land[dim + k] = s[dim + k - 1]
+        s_land[dim] = a
+    code = state_key(s_land, key)
+    if code in keymap:
+        return q[keymap[code]].max()
+    return 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _from_pool(sid, a, f, u, table, pool):
+    """The outcome a uniform ``u`` picks from (``sid``, ``a``)'s cached run of feature ``f``."""
+    off, n = table.pool_offset[sid, a, f], table.pool_len[sid, a, f]
+    return pool.value[off + draw_index(pool.cum_prob[off:off + n], n, u, True)]
+
+
+@nb.njit(cache=True, inline="always")
+def _tree_successor(sid, a, s, k, table, pool, forest, view, scratch, s_try):
+    """Tree ``k``'s next features for (``s``, ``a``) into ``s_try`` (the trees' input already
+    in ``scratch.x``): one draw from each C4.5 leaf, an M5 tree's prediction as it is; an
+    empty tree's output drawn from the forest's cached average."""
+    dim, relative = forest.dim, forest.relative
+    x, buf_v, buf_p = scratch.x, scratch.values, scratch.probs
+    if forest.joint_output >= 0:  # one outcome for all the features
+        n = tree_distribution(view, forest.joint_output, k, x, buf_v, buf_p)
+        u = np.random.random()
+        row = int(buf_v[draw_index(buf_p, n, u, False)]) if n > 0 else -1
+        for f in range(dim):
+            v = forest.joint_vectors[row, f] if row >= 0 else _from_pool(sid, a, f, u, table,
+                                                                         pool)
+            s_try[f] = s[f] + v if relative else v
+        return
+    for f in range(dim):
+        n = tree_distribution(view, f, k, x, buf_v, buf_p)
+        u = np.random.random()
+        v = buf_v[draw_index(buf_p, n, u, False)] if n > 0 else _from_pool(sid, a, f, u, table,
+                                                                           pool)
+        s_try[f] = s[f] + v if relative else v
+
+
+@nb.njit(cache=True, inline="always")
+def _optimistic_outcome(sid, a, s, gamma, key, keymap, table, pool, forest, view, scratch,
+                        s_try, s_land, s_best):
+    """BOSS-like: tree k of every output taken together as model k, the step's outcome of
+    the model worth the most, r_k + gamma (1 - t_k) max_a Q(s'_k) on the search table's
+    current values. Its features into ``s_best``; returns (r_k, t_k). An output whose tree k
+    is empty answers with the forest's cached average (the pool's draw, the cached reward
+    and termination); a C4.5 tree's outcome is one draw from its leaf."""
+    dim = forest.dim
+    x, buf_v, buf_p = scratch.x, scratch.values, scratch.probs
+    _encode_state(table.states[sid], a, forest, x)  # as _fill: the state's table entry
+    best, best_r, best_t = -np.inf, 0.0, 0.0
+    for k in range(view.c45_root.shape[1]):
+        r, has = tree_mean(view, dim, k, x, buf_v, buf_p)
+        if not has:
+            r = table.pred_reward[sid, a]
+        t = 0.0
+        if forest.episodic:
+            t, has = tree_mean(view, dim + 1, k, x, buf_v, buf_p)
+            t = min(max(t, 0.0), 1.0) if has else table.pred_term[sid, a]
+        _tree_successor(sid, a, s, k, table, pool, forest, view, scratch, s_try)
+        value = r + gamma * (1.0 - t) * _landing_value(s, s_try, a, forest.history, key,
+                                                       keymap, table.q, forest.lows,
+                                                       forest.highs, s_land)
+        if value > best:
+            best, best_r, best_t = value, r, t
+            s_best[:dim] = s_try[:dim]
+    return best_r, best_t
+
+
 @nb.njit(cache=True)
-def _rollouts(n_roll, root, params, key, keymap, table, pool, forest, seen, counters, path):
+def _rollouts(n_roll, root, params, key, keymap, table, pool, forest, view, seen, counters,
+              path):
     """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done), status
     TABLE_FULL or POOL_FULL when the state table or the prediction pool must grow first."""
     gamma, lam, max_depth = params.gamma, params.lam, params.max_depth
@@ -460,6 +560,9 @@ def _rollouts(n_roll, root, params, key, keymap, table, pool, forest, seen, coun
     d_all = dim + n_hist
     s = np.empty(d_all)
     s2 = np.empty(d_all)
+    optimistic = params.optimistic
+    # Optimistic: a tree's successor, where the rollout would land, the best tree's features.
+    s_try, s_land, s_best = np.empty(d_all), np.empty(d_all), np.empty(d_all)
     scratch = Scratch(np.empty(forest.n_inputs), np.empty(need), np.empty(need))
     done = 0
     steps = 0
@@ -486,27 +589,35 @@ def _rollouts(n_roll, root, params, key, keymap, table, pool, forest, seen, coun
             a = _ucb(sid, q, nsa, ns, bonus_scale)
             if pred_version[sid, a] != counters[MODEL_VERSION]:
                 _fill(sid, a, params, key, table, pool, forest, seen, counters, scratch)
+            reward, p_end = pred_reward[sid, a], pred_term[sid, a]
+            if optimistic:
+                reward, p_end = _optimistic_outcome(sid, a, s, gamma, key, keymap, table, pool,
+                                                    forest, view, scratch, s_try, s_land,
+                                                    s_best)
             path_sid[depth] = sid
             path_action[depth] = a
-            path_reward[depth] = pred_reward[sid, a] + pred_bonus[sid, a]
+            path_reward[depth] = reward + pred_bonus[sid, a]
             path_first[depth] = stamp[sid] != st
             stamp[sid] = st
             depth += 1
-            if may_end and np.random.random() < pred_term[sid, a]:
+            if may_end and np.random.random() < p_end:
                 terminal = True
                 break
             inside = True
             u = np.random.random()  # coupled: this one draw serves every feature
             for f in range(dim):
-                off = pool_offset[sid, a, f]
-                n = pool_len[sid, a, f]
-                if f > 0 and not coupled:
-                    u = np.random.random()
-                k = 0
-                while k < n - 1 and u >= pool_cum[off + k]:
-                    k += 1
-                v = pool_value[off + k]
-                s2[f] = s[f] + v if relative else v
+                if optimistic:
+                    s2[f] = s_best[f]
+                else:
+                    off = pool_offset[sid, a, f]
+                    n = pool_len[sid, a, f]
+                    if f > 0 and not coupled:
+                        u = np.random.random()
+                    k = 0
+                    while k < n - 1 and u >= pool_cum[off + k]:
+                        k += 1
+                    v = pool_value[off + k]
+                    s2[f] = s[f] + v if relative else v
                 if s2[f] < lows[f] - OUT_OF_BOUNDS_EPS or s2[f] > highs[f] + OUT_OF_BOUNDS_EPS:
                     inside = False
             if n_hist > 0:
@@ -610,7 +721,11 @@ class UCTPlanner:
             ee_reward=float(spec.reward_max if ex.ee_reward is None else ex.ee_reward),
             ee_uncertain=float(ex.ee_uncertain), ee_noop=float(ex.ee_noop),
             ee_terminal=bool(ex.ee_terminal), ee_known=bool(ex.ee_known),
+            optimistic=ex.model == "optimistic",
         )
+        self.seed = seed
+        self.episode = 0  # the episode a sampled model was drawn for
+        self.sampled_trees: np.ndarray | None = None  # sampled: per output, its tree
         self._snapshot: ForestSnapshot | None = None
         self.model_version: Any = None
         # The env's relations compiled, once a model's trees take them as inputs.
@@ -675,17 +790,43 @@ class UCTPlanner:
             return
         if snap.relations and self._env_relations is None:  # compiled once: the env is fixed
             self._env_relations = relations_for(self.spec.objects, snap.relations)
-        forest = snap.arrays(self._env_relations if snap.relations else None)
+        self._full_forest = snap.arrays(self._env_relations if snap.relations else None)
         self._snapshot = snap
         self.model_version = version
-        self._forest = forest
+        self._forest = self._planned_forest()
+        self._view = tree_view(self._forest)
         self._seen = self._real_experience(snap)
-        self._counters[MODEL_VERSION] += 1  # every cached prediction is now stale
+        self._model_changed()
+
+    def _planned_forest(self) -> ForestArrays:
+        """The forest rollouts query: the whole forest, or (sampled) the episode's trees."""
+        forest = self._full_forest
+        if self.exploration.model != "sampled":
+            return forest
+        self.sampled_trees = draw_trees(self.seed, self.episode, forest.c45_root.shape[0],
+                                        forest.c45_root.shape[1])
+        return one_tree_per_output(forest, self.sampled_trees)
+
+    def _model_changed(self) -> None:
+        """Every cached prediction stale, the visit counts capped so new information can
+        move the values."""
+        self._counters[MODEL_VERSION] += 1
         self._counters[POOL_USED] = 0  # so the pool can be reused from the start
         n = int(self._counters[STATES_USED])
         t = self._table
         np.minimum(t.nsa[:n], COUNT_CAP, out=t.nsa[:n])
         np.minimum(t.ns[:n], COUNT_CAP * self.num_actions, out=t.ns[:n])
+
+    def begin_episode(self, episode: int) -> None:
+        """A new episode starts: with the sampled model, plan on newly drawn trees (drawn
+        from the seed and ``episode``, so an episode always gets the same ones)."""
+        if episode == self.episode:
+            return
+        self.episode = episode
+        if self.exploration.model == "sampled" and self._snapshot is not None:
+            self._forest = self._planned_forest()
+            self._view = tree_view(self._forest)
+            self._model_changed()
 
     def _real_experience(self, snap: ForestSnapshot) -> RealExperience:
         """The snapshot's real visits, keyed by planner state where a setting reads them."""
@@ -729,7 +870,8 @@ class UCTPlanner:
             if max_rollouts is not None:
                 want = min(want, max_rollouts - total)
             status, done = _rollouts(want, root, self._params, self._key, self._keymap,
-                                     self._table, self._pool, self._forest, self._seen,
+                                     self._table, self._pool, self._forest, self._view,
+                                     self._seen,
                                      self._counters, self._path)
             total += int(done)
             if status == TABLE_FULL:

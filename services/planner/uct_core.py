@@ -29,11 +29,17 @@ class UCTOptions:
     """UCT on TEXPLORE's forest (planner.options). Where a default says "auto" it follows
     ``exploration``."""
 
-    exploration: Literal["greedy", "epsilon", "vanir", "ee"] = option(
-        "greedy", "greedy on the averaged model, epsilon-greedy real actions, VANIR's "
-                  "variance and novelty bonuses, or explicit exploration (EE)")
+    exploration: Literal["greedy", "epsilon", "boltzmann", "vanir", "ee", "sampled",
+                         "optimistic"] = option(
+        "greedy", "greedy on the averaged model, epsilon-greedy or Boltzmann real actions, "
+                  "VANIR's variance and novelty bonuses, explicit exploration (EE), one tree "
+                  "per output drawn each episode (sampled, Bayesian-DP-like) or each step's "
+                  "best tree (optimistic, BOSS-like)")
     epsilon: float | None = option(None, "epsilon-greedy's chance of a uniform action (auto: "
                                          "0.1 with exploration epsilon, else 0)", ge=0, le=1)
+    temperature: float | None = option(None, "Boltzmann's temperature: the real action drawn "
+                                             "with P(a) ~ exp(Q(s, a) / temperature) (auto: "
+                                             "0.2 with exploration boltzmann, else off)", gt=0)
     variance: float | None = option(None, "VANIR's weight v of the trees' disagreement (auto: "
                                           "1 with exploration vanir, else 0)", ge=0)
     novelty: float | None = option(None, "VANIR's weight n of the distance to seen inputs "
@@ -79,6 +85,8 @@ class UCTOptions:
             self,
             epsilon=(self.epsilon if self.epsilon is not None else 0.1)
             if kind == "epsilon" else 0.0,
+            temperature=(self.temperature if self.temperature is not None else 0.2)
+            if kind == "boltzmann" else None,
             variance=self.variance if self.variance is not None else
             (1.0 if kind == "vanir" else 0.0),
             novelty=self.novelty if self.novelty is not None else
@@ -93,13 +101,35 @@ class UCTOptions:
 
     def exploration_rule(self) -> Exploration:
         # The "auto" fields are filled in by __post_init__; "or 0" only narrows the type.
+        kind = self.exploration
         return Exploration(
             epsilon=self.epsilon or 0.0, variance=self.variance or 0.0,
             novelty=self.novelty or 0.0, ee_visits=self.ee_visits or 0,
             ee_reward=self.ee_reward, ee_uncertain=self.ee_uncertain,
             ee_terminal=self.ee_terminal, ee_noop=self.ee_noop or 0.0,
             ee_known=self.ee_known, vanir_known=self.vanir_known,
-            vanir_scale=self.vanir_scale)
+            vanir_scale=self.vanir_scale,
+            model=kind if kind in ("sampled", "optimistic") else "average")
+
+    def real_action_rule(self) -> RealActionRule | None:
+        """How the actor picks the real action from the planner's values when that is how
+        this exploration explores (epsilon-greedy, Boltzmann); None: greedy. The actor
+        chooses every real action, in real time and budgeted, on the bus or in one
+        process, so the rule is applied there (``actor.exploration``)."""
+        if self.exploration == "boltzmann":
+            return RealActionRule("boltzmann", 0.0, self.temperature or 0.2)
+        if self.epsilon:
+            return RealActionRule("epsilon", self.epsilon, 0.2)
+        return None
+
+
+@dataclass(frozen=True)
+class RealActionRule:
+    """The actor's exploration settings (``actor.exploration``, ``epsilon``, ``tau``)."""
+
+    exploration: Literal["epsilon", "boltzmann"]
+    epsilon: float
+    tau: float
 
 
 class UCTCore:
@@ -167,6 +197,11 @@ class UCTCore:
         if not self._has_model or not self._has_root:
             return False
         return self.budget is None or self._done_here < self.budget
+
+    def begin_episode(self, episode: int) -> None:
+        """The actor's root is in episode ``episode`` (the sampled model redraws its trees
+        when it changes)."""
+        self.planner.begin_episode(episode)
 
     def load_model(self, model: dict[str, Any]) -> None:
         snap = ForestSnapshot.from_dict(model)
