@@ -19,6 +19,10 @@ cache is refreshed lazily after a model change, when every state's counts are al
 (N(s,a) <= 10, N(s) <= 10 x actions) so new information can move the values. The rollout
 loop is jitted.
 
+Exploration ``model`` "sampled" plans each episode on one tree per output, drawn at its
+start; "optimistic" takes at each rollout step the tree (tree k of every output as model k)
+whose outcome is worth the most (see :mod:`services.planner.tree_models`).
+
 The table is bounded (``max_states``, by default what fits in ``TABLE_BUDGET_MB``): when it
 is full, the half of the states least recently reached by a rollout is dropped. Rollouts
 through a model's imagined states (a forest predicts each feature on its own, so on many
