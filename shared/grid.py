@@ -81,15 +81,15 @@ class Grid:
 
     @classmethod
     def for_spec(cls, spec: EnvSpec, max_nodes: int = DEFAULT_MAX_NODES,
-                 centred: bool = False) -> Grid:
+                 centred: bool | None = None) -> Grid:
         """A grid over ``spec``'s feature box of at most ``max_nodes`` nodes.
 
         A discrete feature gets one node per integer in its range. The continuous features
         share what the discrete ones leave of the budget equally: the largest count n (at
-        least 2) with n**k nodes fitting, k the number of continuous features; ``centred``:
-        the largest odd one (2 when not even 3**k fits), so that a node sits at the middle
-        of each range. A constant continuous feature (min == max) gets one node and no
-        share.
+        least 2) with n**k nodes fitting, k the number of continuous features. ``centred``
+        True: the largest odd one (2 when not even 3**k fits), so that a node sits at the
+        middle of each range; False: the largest even one, so that none does. A constant
+        continuous feature (min == max) gets one node and no share.
 
         Where the middle of the box is a stable rest (Acrobot's hanging arm), a node there
         helps: with 10 nodes a dimension the resting arm sat mid-cell, its values a blend of
@@ -131,7 +131,7 @@ class Grid:
                     f"feature, {k} of them, times {fixed} for the discrete ones), more than "
                     f"max_nodes = {max_nodes}")
             per = _largest_root(budget, k)
-            if centred and per % 2 == 0 and per > 2:
+            if centred is not None and per > 2 and (per % 2 == 1) != centred:
                 per -= 1
             counts[shared] = per
         return cls(lows, highs, counts)

@@ -156,7 +156,7 @@ class GPModelLearner:
         budget = options.grid_nodes or (DEFAULT_NODES_2D if spec.dim <= 2 else DEFAULT_NODES)
         # A goal task's grid gets a node at the middle of each range (its rest state
         # usually), an avoidance task's not (the balance it keeps is unstable): Grid.for_spec.
-        avoidance = is_avoidance_task(spec, Grid.for_spec(spec, budget).nodes())
+        avoidance = is_avoidance_task(spec, Grid.for_spec(spec, budget, centred=False).nodes())
         self.grid = Grid.for_spec(spec, budget, centred=not avoidance)
         self.exploration = chosen_exploration(spec, options.exploration, avoidance)
         self.node_points = GridPoints.from_axes(self.grid.axes())

@@ -138,10 +138,11 @@ def test_auto_exploration_is_gp_for_a_goal_and_none_for_an_avoidance_task() -> N
     # reward_max, so an unknown pair's V_MAX is the value of never falling.
     fall = learner(line_spec(FALL))
     assert fall.exploration == "none" and np.all(fall.uncertainty() == 0.0)
-    # The goal task's grid is centred (11 x 11 of 121), the avoidance task's not (its
-    # middle an unstable balance): 11 x 11 fits 121 exactly, so both get 11; with 120
-    # nodes the goal task gets 9 x 9 and the avoidance task 10 x 10.
+    # The goal task's grid is centred (odd counts), the avoidance task's not (even: its
+    # middle is an unstable balance): of 121 nodes 11 x 11 and 10 x 10; of 120, 9 x 9
+    # and 10 x 10.
     assert learner(line_spec(GOAL)).grid.counts.tolist() == [11, 11]
+    assert learner(line_spec(FALL)).grid.counts.tolist() == [10, 10]
     goal = GPModelLearner(line_spec(GOAL), GPOptions(grid_nodes=120), seed=1)
     avoid = GPModelLearner(line_spec(FALL), GPOptions(grid_nodes=120), seed=1)
     assert goal.grid.counts.tolist() == [9, 9] and avoid.grid.counts.tolist() == [10, 10]

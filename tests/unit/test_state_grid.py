@@ -128,6 +128,9 @@ def test_for_spec_with_only_continuous_or_only_discrete_features() -> None:
     assert Grid.for_spec(cont, max_nodes=20**4).counts.tolist() == [20] * 4
     assert Grid.for_spec(cont, max_nodes=21**4 - 1, centred=True).counts.tolist() == [19] * 4
     assert Grid.for_spec(cont, max_nodes=21**4, centred=True).counts.tolist() == [21] * 4
+    # Not centred: even counts, no node at a range's middle.
+    assert Grid.for_spec(cont, max_nodes=21**4, centred=False).counts.tolist() == [20] * 4
+    assert Grid.for_spec(cont, max_nodes=11**4, centred=False).counts.tolist() == [10] * 4
     # A discrete feature's nodes are the integers inside its bounds.
     disc = spec(FeatureSpec(name="n", min=0.5, max=3.2), FeatureSpec(name="m", min=0, max=1))
     g = Grid.for_spec(disc, max_nodes=6)
