@@ -3,9 +3,10 @@
 A claim's check is a function of the results' rows returning a :class:`Verdict`: what
 rtmba measured, whether that reproduces the claim (``None`` where what the claim needs was
 not run: its env, its agents or its episodes), and why. The builders here make the usual
-kinds from a figure's :class:`Domain` s: a mean under a threshold (:func:`mean_below`) and
+kinds from a figure's :class:`Domain` s: a mean under a threshold (:func:`mean_below`),
 one method ahead of another (:func:`ahead`: a better mean and Welch's t-test on per-seed
-means over an episode window, p below ``alpha``).
+means over an episode window, p below ``alpha``) and methods none of which is ahead of
+another (:func:`none_ahead`).
 """
 
 from __future__ import annotations
@@ -208,5 +209,40 @@ def ahead(agent: str, other: str, domains: Sequence[Domain], first: int, last: i
         if missing:
             return Verdict(shown, None, "; ".join(missing + passed), stats)
         return Verdict(shown, True, "; ".join(passed), stats)
+
+    return check
+
+
+def none_ahead(agents: Sequence[str], other: str, domains: Sequence[Domain], first: int,
+               last: int, alpha: float = 0.05) -> Check:
+    """No one of ``agents`` improves on ``other``: on every one of ``domains``, each has a
+    mean no better than ``other``'s, or a better one that Welch's t-test on per-seed means
+    over episodes ``first..last`` does not separate (p >= ``alpha``). Not reproduced as
+    soon as one agent is ahead on one run domain; not checked while some comparison is
+    missing and the run ones all say no agent is ahead."""
+
+    def check(rows: Sequence[ResultRow]) -> Verdict:
+        measured: list[str] = []
+        ahead_of: list[str] = []
+        level: list[str] = []
+        missing: list[str] = []
+        stats: dict[str, float] = {}
+        for d in domains:
+            for agent in agents:
+                gap = _missing(rows, [agent, other], d.env, first, last)
+                if gap:
+                    missing.append(gap)
+                    continue
+                text, ahead, why, numbers = _ahead_on(rows, agent, other, d, first, last,
+                                                      alpha)
+                measured.append(f"{agent}: {text}")
+                (ahead_of if ahead else level).append(f"{agent} vs {other}: {why}")
+                stats.update(numbers)
+        shown = "; ".join(measured) if measured else "-"
+        if ahead_of:
+            return Verdict(shown, False, "; ".join(ahead_of + missing), stats)
+        if missing:
+            return Verdict(shown, None, "; ".join(missing + level), stats)
+        return Verdict(shown, True, "; ".join(level), stats)
 
     return check

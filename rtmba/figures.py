@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rtmba.claims import Claim, Domain, ahead, mean_below
+from rtmba.claims import Claim, Domain, ahead, mean_below, none_ahead
 
 
 @dataclass(frozen=True)
@@ -89,4 +89,49 @@ def _gp_rmax() -> Figure:
     )
 
 
-FIGURES: dict[str, Figure] = {f.name: f for f in (_gp_rmax(),)}
+# TEXPLORE's exploration variants the thesis compares on car velocity control.
+CAR_EPSILON = "texplore:exploration=epsilon:epsilon=0.1"
+CAR_BOLTZMANN = "texplore:exploration=boltzmann:temperature=0.2"
+CAR_SAMPLED = "texplore:exploration=sampled"
+
+
+def _car_exploration() -> Figure:
+    carvel = Domain("carvel", "reward", "higher", "reward per episode")
+    episodes = 8
+    return Figure(
+        name="car-exploration",
+        title="Exploration on TEXPLORE's model: car velocity control between random velocities",
+        source="Hester 2012, TEXPLORE: Temporal Difference Reinforcement Learning for Robots "
+               "and Time-Constrained Domains (PhD thesis), exploration comparisons on the "
+               "simulated car",
+        claims=(
+            Claim("adding epsilon-greedy, Boltzmann or Bayesian-DP-like exploration does not "
+                  f"improve on greedy TEXPLORE (episodes 1-{episodes})",
+                  none_ahead((CAR_EPSILON, CAR_BOLTZMANN, CAR_SAMPLED), "texplore", (carvel,),
+                             1, episodes)),
+        ),
+        # Greedy (the default), epsilon 0.1, Boltzmann 0.2, the variance bonus alone at
+        # v = 1 and v = 10, one tree per output per episode (Bayesian-DP-like) and each
+        # step's best tree (BOSS-like).
+        agents=("texplore", CAR_EPSILON, CAR_BOLTZMANN,
+                "texplore:exploration=vanir:variance=1:novelty=0",
+                "texplore:exploration=vanir:variance=10:novelty=0", CAR_SAMPLED,
+                "texplore:exploration=optimistic"),
+        domains=(carvel,),
+        seeds=5,
+        episodes=episodes,
+        max_steps=100,  # 10 s at 10 Hz, the thesis's episodes
+        rollouts="100",
+        notes=f"{episodes} episodes per run where the thesis ran 1,000, so the claim is "
+              "checked on the first episodes, where exploration matters most; 5 seeds. That "
+              "keeps the default run near an hour on 2 cores (measured: an episode takes about "
+              "5 s, the optimistic (BOSS-like) variant's about 55 s, each simulated step "
+              "querying every tree where the others read a cached prediction). Budgeted, 100 UCT "
+              "rollouts per action, where the thesis planned in real time at 10 Hz. The "
+              "brake follows its target within a step (the env's default, no lag) where the "
+              "thesis's brake was driven by a PID controller. The variance bonus runs as "
+              "VANIR with novelty 0 (the trees' disagreement averaged over the outputs).",
+    )
+
+
+FIGURES: dict[str, Figure] = {f.name: f for f in (_gp_rmax(), _car_exploration())}

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from rtmba.claims import read_rows
+from rtmba.claims import ResultRow, none_ahead, read_rows
 from rtmba.cli import main as rtmba_main
 from rtmba.experiment import REPO
 from rtmba.figures import FIGURES
@@ -217,3 +217,46 @@ def test_reproduce_end_to_end(tmp_path: Path) -> None:
     again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0
     assert "reproduce: 2/2 runs done" in again.stdout.splitlines()[0]
+
+
+# -- car-exploration: methods that do not improve on another ---------------------------------
+
+CAR = FIGURES["car-exploration"]
+CARVEL = CAR.domain("carvel")
+
+
+def _car_rows(means: dict[str, tuple[float, float]]) -> list[ResultRow]:
+    """One episode per seed with the given rewards (two seeds per agent)."""
+    return [ResultRow(agent, "carvel", seed, 1, reward, 100, 1.0)
+            for agent, rewards in means.items() for seed, reward in enumerate(rewards, 1)]
+
+
+def test_the_car_exploration_entry() -> None:
+    assert CAR.agents[0] == "texplore" and len(CAR.agents) == 7
+    assert "texplore:exploration=boltzmann:temperature=0.2" in CAR.agents
+    assert "texplore:exploration=vanir:variance=10:novelty=0" in CAR.agents
+    assert CAR.envs == ("carvel",) and CARVEL.better == "higher"
+    assert CAR.seeds >= 5 and CAR.max_steps == 100
+    assert "1,000" in CAR.notes
+
+
+def test_none_ahead_on_hand_made_results() -> None:
+    # greedy -1000, -1200. "worse": a lower mean. "level": 100 better, each side's sample
+    # variance 20000, t = 100 / sqrt(20000) = 0.707, p (df 2) = 0.553 >= 0.05. "ahead": 900
+    # better, t = 6.36, p = 0.0238 < 0.05.
+    rows = _car_rows({"greedy": (-1000, -1200), "worse": (-1100, -1300),
+                      "level": (-900, -1100), "ahead": (-100, -300)})
+    verdict = none_ahead(("worse", "level"), "greedy", (CARVEL,), 1, 1)(rows)
+    assert verdict.reproduced is True
+    assert verdict.stats["carvel.p"] == pytest.approx(welch_p_df2(100 / math.sqrt(20000)),
+                                                      rel=1e-9)
+    assert "worse vs greedy: carvel: worse's mean is not higher" in verdict.why
+    refuted = none_ahead(("worse", "ahead"), "greedy", (CARVEL,), 1, 1)(rows)
+    assert refuted.reproduced is False
+    assert refuted.stats["carvel.p"] == pytest.approx(welch_p_df2(900 / math.sqrt(20000)),
+                                                      rel=1e-9)
+    assert refuted.why.startswith("ahead vs greedy: carvel: higher mean, p = 0.0238")
+    unrun = none_ahead(("level", "absent"), "greedy", (CARVEL,), 1, 1)(rows)
+    assert unrun.reproduced is None and "absent not run on carvel" in unrun.why
+    # Ahead beats "not checked": one agent ahead refutes the claim whatever is missing.
+    assert none_ahead(("ahead", "absent"), "greedy", (CARVEL,), 1, 1)(rows).reproduced is False
