@@ -181,6 +181,50 @@ def _ahead_on(rows: Sequence[ResultRow], agent: str, other: str, domain: Domain,
     return measured, ahead, why, stats
 
 
+@dataclass
+class _Tally:
+    """Pairwise comparisons over domains: what was measured, which pairs came out ahead
+    and which not (each with its why), which could not be compared, and the numbers."""
+
+    measured: list[str] = field(default_factory=list)
+    ahead: list[str] = field(default_factory=list)
+    not_ahead: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+def _tally(rows: Sequence[ResultRow], pairs: Sequence[tuple[str, str]],
+           domains: Sequence[Domain], first: int, last: int, alpha: float,
+           named: bool) -> _Tally:
+    """Each (agent, other) pair on each domain, domain by domain; ``named`` prefixes each
+    line with its agent (for a claim over several)."""
+    t = _Tally()
+    for d in domains:
+        for agent, other in pairs:
+            gap = _missing(rows, [agent, other], d.env, first, last)
+            if gap:
+                t.missing.append(gap)
+                continue
+            text, ok, why, numbers = _ahead_on(rows, agent, other, d, first, last, alpha)
+            t.measured.append(f"{agent}: {text}" if named else text)
+            (t.ahead if ok else t.not_ahead).append(f"{agent} vs {other}: {why}" if named
+                                                    else why)
+            t.stats.update(numbers)
+    return t
+
+
+def _verdict(measured: list[str], failed: list[str], missing: list[str], passed: list[str],
+             stats: dict[str, float]) -> Verdict:
+    """Not reproduced as soon as one comparison fails; not checked while some are missing
+    and the rest pass; else reproduced."""
+    shown = "; ".join(measured) if measured else "-"
+    if failed:
+        return Verdict(shown, False, "; ".join(failed + missing), stats)
+    if missing:
+        return Verdict(shown, None, "; ".join(missing + passed), stats)
+    return Verdict(shown, True, "; ".join(passed), stats)
+
+
 def ahead(agent: str, other: str, domains: Sequence[Domain], first: int, last: int,
           alpha: float = 0.05) -> Check:
     """On every one of ``domains``, ``agent``'s per-seed means over episodes ``first..last``
@@ -189,26 +233,8 @@ def ahead(agent: str, other: str, domains: Sequence[Domain], first: int, last: i
     some domain is missing and the run ones all say yes."""
 
     def check(rows: Sequence[ResultRow]) -> Verdict:
-        measured: list[str] = []
-        failed: list[str] = []
-        passed: list[str] = []
-        missing: list[str] = []
-        stats: dict[str, float] = {}
-        for d in domains:
-            gap = _missing(rows, [agent, other], d.env, first, last)
-            if gap:
-                missing.append(gap)
-                continue
-            text, ok, why, numbers = _ahead_on(rows, agent, other, d, first, last, alpha)
-            measured.append(text)
-            (passed if ok else failed).append(why)
-            stats.update(numbers)
-        shown = "; ".join(measured) if measured else "-"
-        if failed:
-            return Verdict(shown, False, "; ".join(failed + missing), stats)
-        if missing:
-            return Verdict(shown, None, "; ".join(missing + passed), stats)
-        return Verdict(shown, True, "; ".join(passed), stats)
+        t = _tally(rows, [(agent, other)], domains, first, last, alpha, named=False)
+        return _verdict(t.measured, t.not_ahead, t.missing, t.ahead, t.stats)
 
     return check
 
@@ -222,27 +248,8 @@ def none_ahead(agents: Sequence[str], other: str, domains: Sequence[Domain], fir
     missing and the run ones all say no agent is ahead."""
 
     def check(rows: Sequence[ResultRow]) -> Verdict:
-        measured: list[str] = []
-        ahead_of: list[str] = []
-        level: list[str] = []
-        missing: list[str] = []
-        stats: dict[str, float] = {}
-        for d in domains:
-            for agent in agents:
-                gap = _missing(rows, [agent, other], d.env, first, last)
-                if gap:
-                    missing.append(gap)
-                    continue
-                text, ahead, why, numbers = _ahead_on(rows, agent, other, d, first, last,
-                                                      alpha)
-                measured.append(f"{agent}: {text}")
-                (ahead_of if ahead else level).append(f"{agent} vs {other}: {why}")
-                stats.update(numbers)
-        shown = "; ".join(measured) if measured else "-"
-        if ahead_of:
-            return Verdict(shown, False, "; ".join(ahead_of + missing), stats)
-        if missing:
-            return Verdict(shown, None, "; ".join(missing + level), stats)
-        return Verdict(shown, True, "; ".join(level), stats)
+        t = _tally(rows, [(agent, other) for agent in agents], domains, first, last, alpha,
+                   named=True)
+        return _verdict(t.measured, t.ahead, t.missing, t.not_ahead, t.stats)
 
     return check
