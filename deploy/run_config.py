@@ -89,6 +89,8 @@ def run_from_args(args: argparse.Namespace) -> int:
             "rollouts") else None),
         "env.max_steps": args.max_steps, "env.mode": args.env_mode, "env.rate_hz": args.env_rate,
         "run.timeout_s": args.timeout,
+        "run.actors": getattr(args, "actors", None),
+        "run.planners": getattr(args, "planners", None),
     }
     if getattr(args, "steps", None) and not args.episodes:
         o["env.episodes"] = None  # the step budget ends the run
@@ -115,6 +117,10 @@ def run_from_args(args: argparse.Namespace) -> int:
     data["planner"]["options"] = {**data["planner"].get("options", {}),
                                   **dict(getattr(args, "planner_opt", []) or [])}
     config = build(data, "rtmba run")
+    if local and (config.run.actors > 1 or config.run.planners > 1):
+        raise ConfigError(f"--local runs one actor and one planner in one process; "
+                          f"{config.run.actors} actors and {config.run.planners} planners need "
+                          "the bus: drop --local (or set run.actors and run.planners to 1)")
     # The agent's own planner, unless a flag or the file chose one its model suits.
     chosen = (getattr(args, "planner", None)
               or _settings(getattr(args, "set", []) or []).get("planner", {}).get("algorithm")

@@ -23,11 +23,11 @@ from typing import Any
 
 import psutil
 
+from deploy.fleet_episodes import FleetEpisodes, actor_episodes_name
 from services.agents import agent
 from shared.config import Config, dump
-from shared.metrics import write_json_atomic
+from shared.metrics import metrics_file_name, write_json_atomic
 
-SERVICE_ORDER = ["router", "env", "learner", "planner", "actor"]
 BACKOFF_START_S = 0.5
 BACKOFF_MAX_S = 10.0
 HEALTHY_AFTER_S = 20.0
@@ -48,11 +48,26 @@ def _die_with_parent() -> None:
         pass
 
 
+def instance_ids(base: str, count: int) -> list[str]:
+    """One id per instance: ``base`` itself alone, else ``base``'s stem numbered from 0
+    (``actor0`` gives actor0, actor1, ...)."""
+    if count == 1:
+        return [base]
+    stem = base.rstrip("0123456789") or base
+    return [f"{stem}{i}" for i in range(count)]
+
+
+# Seeds of a fleet's envs lie this far apart, so no two actors see the same episodes.
+FLEET_SEED_STRIDE = 1000
+
+
 @dataclass
 class Child:
     name: str
     command: list[str]
     log_path: Path
+    service: str = ""
+    service_id: str = ""
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     started_at: float = 0.0
@@ -95,16 +110,11 @@ class Supervisor:
         (run_dir / "logs").mkdir(parents=True, exist_ok=True)
         self.config_path = run_dir / "config.toml"
         self.config_path.write_text(dump(config))
-        base = [sys.executable, "-m", "rtmba"]
-        common = ["--config", str(self.config_path), "--run-dir", str(run_dir)]
-        # Model-free agents publish their policy from the learner: no planner runs.
-        runs_planner = agent(config.learner.agent).planner is not None
-        self.services = [n for n in SERVICE_ORDER if n != "planner" or runs_planner]
-        self.children = {
-            name: Child(name, [*base, name, *common], run_dir / "logs" / f"{name}.log")
-            for name in self.services
-        }
-        self.children["router"].command = [*base, "router", "--config", str(self.config_path)]
+        self.children = {c.name: c for c in self._children(config, run_dir)}
+        self.services = list(self.children)
+        self.actor_ids = [c.service_id for c in self.children.values() if c.service == "actor"]
+        self.fleet = (FleetEpisodes(run_dir, self.actor_ids) if len(self.actor_ids) > 1
+                      else None)
         self.episode_rows_seen = 0
         self.rewards: list[float] = []
         if resume:
@@ -112,6 +122,48 @@ class Supervisor:
         self.peak_rss = 0
         self.peak_rss_by: dict[str, int] = {}
         self.started = time.monotonic()
+
+    @staticmethod
+    def _children(config: Config, run_dir: Path) -> list[Child]:
+        """The router, then each service's processes: a fleet's N envs and N actors (actor
+        i acts in env i), one learner, P planners, each with its own id and seed."""
+        base = [sys.executable, "-m", "rtmba"]
+        config_path = run_dir / "config.toml"
+        common = ["--config", str(config_path), "--run-dir", str(run_dir)]
+        n, p = config.run.actors, config.run.planners
+        env_ids = instance_ids(config.env.id, n)
+        actor_ids = instance_ids(config.actor.id, n)
+        planner_ids = instance_ids(config.planner.id, p)
+
+        def child(service: str, service_id: str, alone: bool, extra: list[str]) -> Child:
+            name = service if alone else service_id
+            return Child(name, [*base, service, *common, *extra],
+                         run_dir / "logs" / f"{name}.log", service=service,
+                         service_id=service_id)
+
+        children = [Child("router", [*base, "router", "--config", str(config_path)],
+                          run_dir / "logs" / "router.log", service="router",
+                          service_id="router")]
+        for i, (env_id, actor_id) in enumerate(zip(env_ids, actor_ids, strict=True)):
+            extra = [] if n == 1 else [
+                "--id", env_id, "--seed", str(config.env.seed + FLEET_SEED_STRIDE * i),
+                "--episodes-file", actor_episodes_name(actor_id)]
+            children.append(child("env", env_id, n == 1, extra))
+        children.append(child("learner", config.learner.id, True, []))
+        # Model-free agents publish their policy from the learner: no planner runs.
+        if agent(config.learner.agent).planner is not None:
+            for j, planner_id in enumerate(planner_ids):
+                extra = [] if p == 1 else ["--id", planner_id,
+                                           "--seed", str(config.planner.seed + j)]
+                children.append(child("planner", planner_id, p == 1, extra))
+        for i, (env_id, actor_id) in enumerate(zip(env_ids, actor_ids, strict=True)):
+            extra = [] if n == 1 else ["--id", actor_id, "--env-id", env_id,
+                                       "--seed", str(config.actor.seed + i)]
+            children.append(child("actor", actor_id, n == 1, extra))
+        return children
+
+    def _of(self, service: str) -> list[Child]:
+        return [c for c in self.children.values() if c.service == service]
 
     def _load_previous(self) -> None:
         """On resume: the episodes already done and the restarts already counted."""
@@ -153,6 +205,8 @@ class Supervisor:
         self.peak_rss = max(self.peak_rss, total)
 
     def _print_new_episodes(self) -> int:
+        if self.fleet is not None:
+            self.fleet.merge()
         path = self.run_dir / "episodes.csv"
         if not path.exists():
             return 0
@@ -166,9 +220,10 @@ class Supervisor:
             if not self.quiet:
                 recent = self.rewards[-10:]
                 elapsed = time.monotonic() - self.started
+                by = f"  {row['actor']}" if row.get("actor") else ""
                 print(f"episode {int(row['episode']):5d}  reward {reward:9.2f}  "
                       f"steps {int(row['steps']):5d}  mean(last {len(recent)}) "
-                      f"{sum(recent) / len(recent):9.2f}  [{elapsed:7.1f} s]", flush=True)
+                      f"{sum(recent) / len(recent):9.2f}  [{elapsed:7.1f} s]{by}", flush=True)
         self.episode_rows_seen = len(complete)
         return len(complete)
 
@@ -220,26 +275,27 @@ class Supervisor:
             self.write_services()
 
     def stop_all(self, grace_s: float = 5.0, drain_s: float = 2.0) -> None:
-        # Actor first so nothing acts on a half-stopped system; router last.
-        order = [n for n in ("actor", "planner", "learner", "env", "router")
-                 if n in self.children]
-        actor = self.children.get("actor")
-        if actor is not None and actor.alive():
-            # The actor sends its last batched experiences as it exits; the learner gets
+        # Actors first so nothing acts on a half-stopped system; router last.
+        order = [*self._of("actor"), *self._of("planner"), *self._of("learner"),
+                 *self._of("env"), *self._of("router")]
+        actors = [c for c in self._of("actor") if c.alive()]
+        if actors:
+            # The actors send their last batched experiences as they exit; the learner gets
             # until it has learned them before it is stopped too.
-            actor.proc.send_signal(signal.SIGTERM)
-            try:
-                actor.proc.wait(timeout=grace_s)
-            except subprocess.TimeoutExpired:
-                pass
+            for c in actors:
+                c.proc.send_signal(signal.SIGTERM)
+            give_up = time.monotonic() + grace_s
+            for c in actors:
+                try:
+                    c.proc.wait(timeout=max(0.1, give_up - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
             self._drain_learner(drain_s)
-        for name in order:
-            c = self.children[name]
+        for c in order:
             if c.alive():
                 c.proc.send_signal(signal.SIGTERM)
         give_up = time.monotonic() + grace_s
-        for name in order:
-            c = self.children[name]
+        for c in order:
             if c.proc is None:
                 continue
             try:
@@ -249,27 +305,33 @@ class Supervisor:
                 c.proc.wait()
         self.write_services()
 
+    def _read_metrics(self, child: Child) -> dict[str, Any]:
+        path = self.run_dir / "metrics" / metrics_file_name(child.service, child.service_id)
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return {}
+        return data if isinstance(data, dict) else {}
+
     def _drain_learner(self, timeout_s: float) -> None:
-        learner = self.children.get("learner")
-        if learner is None or not learner.alive():
+        learners = [c for c in self._of("learner") if c.alive()]
+        if not learners:
             return
-        metrics_dir = self.run_dir / "metrics"
-
-        def read(name: str) -> dict[str, Any]:
-            try:
-                return json.loads((metrics_dir / f"{name}.json").read_text())
-            except (OSError, ValueError):
-                return {}
-
-        sent = read("actor").get("experiences_sent")
-        if not isinstance(sent, int | float):
-            return
+        sent = 0
+        for c in self._of("actor"):
+            count = self._read_metrics(c).get("experiences_sent")
+            if not isinstance(count, int | float):
+                return
+            sent += int(count)
         give_up = time.monotonic() + timeout_s
-        while time.monotonic() < give_up and learner.alive():
-            values = read("learner")
-            if values.get("learned", 0) - values.get("seed_experiences", 0) >= sent:
+        while time.monotonic() < give_up and all(c.alive() for c in learners):
+            if all(self._learned(c) >= sent for c in learners):
                 return
             time.sleep(0.05)
+
+    def _learned(self, learner: Child) -> int:
+        values = self._read_metrics(learner)
+        return int(values.get("learned", 0)) - int(values.get("seed_experiences", 0))
 
     # -- the run -----------------------------------------------------------------------
 
@@ -321,32 +383,32 @@ class Supervisor:
 
     def write_metrics(self) -> dict[str, Any]:
         services: dict[str, Any] = {}
-        for name in self.services:
-            path = self.run_dir / "metrics" / f"{name}.json"
-            data: dict[str, Any] = {}
-            if path.exists():
-                try:
-                    data = json.loads(path.read_text())
-                except ValueError:
-                    data = {}
+        for c in self.children.values():
+            if c.service == "router":
+                continue
+            data = self._read_metrics(c)
             data.pop("_state", None)
             data.pop("_written", None)
-            services[name] = data
-        actor = services.get("actor", {})
-        learner = services.get("learner", {})
-        planner = services.get("planner", {})
+            services[c.name] = data
+        first = {s: self._of(s)[0].name for s in ("env", "actor", "learner", "planner")
+                 if self._of(s)}
+        actor = services.get(first.get("actor", ""), {})
+        learner = services.get(first.get("learner", ""), {})
+        planner = services.get(first.get("planner", ""), {})
         for key in ("ticks", "deadline_misses", "fallback_actions", "experiences_sent"):
             actor.setdefault(key, 0)
         actor.setdefault("lateness_ms", {"p50": 0.0, "p99": 0.0, "max": 0.0, "n": 0})
         learner.setdefault("model_versions", 0)
         learner.setdefault("learned", 0)
         planner.setdefault("updates", 0)
-        metrics = {
+        sent = sum(int(services[c.name].get("experiences_sent", 0) or 0)
+                   for c in self._of("actor"))
+        metrics: dict[str, Any] = {
             "actor": actor,
-            "env": services.get("env", {}),
+            "env": services.get(first.get("env", ""), {}),
             "learner": learner,
             "planner": planner,
-            "experiences": {"sent": actor["experiences_sent"], "learned": learner["learned"]},
+            "experiences": {"sent": sent, "learned": learner["learned"]},
             "services": {c.name: {"restarts": c.restarts, "exits": c.history}
                          for c in self.children.values()},
             "run": {
@@ -359,6 +421,11 @@ class Supervisor:
                                            for k, v in sorted(self.peak_rss_by.items())},
             },
         }
+        # A fleet or several planners: every instance's own metrics as well, by id.
+        for service in ("env", "actor", "planner"):
+            many = self._of(service)
+            if len(many) > 1:
+                metrics[f"{service}s"] = {c.service_id: services[c.name] for c in many}
         write_json_atomic(self.run_dir / "metrics.json", metrics)
         return metrics
 

@@ -100,6 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=positive_int, metavar="N",
                      help="stop after N steps in all (a continuing task's lifetime)")
     run.add_argument("--seed", type=int, help="random seed for every service")
+    run.add_argument("--actors", type=positive_int, metavar="N",
+                     help="a fleet: N env+actor pairs feeding one learner (default 1); "
+                          "--episodes and --steps count the whole fleet's")
+    run.add_argument("--planners", type=positive_int, metavar="P",
+                     help="P planners searching from the same states with their own seeds; "
+                          "the actors merge their values (default 1)")
     timing = run.add_mutually_exclusive_group()
     timing.add_argument("--rate", type=positive_float, metavar="HZ",
                         help="real-time mode: actor control rate (default 10 Hz)")
@@ -146,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--max-steps", type=positive_int)
     env.add_argument("--episodes", type=positive_int)
     env.add_argument("--seed", type=int)
+    env.add_argument("--episodes-file", metavar="NAME",
+                     help="its per-episode CSV in the run dir (default episodes.csv)")
 
     actor = sub.add_parser("actor", help="the control loop")
     _bus_args(actor)
@@ -204,7 +212,8 @@ def service_config(args: argparse.Namespace) -> Config:
                               "rtmba env gym ID")
         o.update({"env.id": args.id, "env.name": name, "env.mode": args.mode,
                   "env.rate_hz": args.rate, "env.max_steps": args.max_steps,
-                  "env.episodes": args.episodes, "env.seed": args.seed})
+                  "env.episodes": args.episodes, "env.seed": args.seed,
+                  "env.episodes_file": args.episodes_file})
         options = user_env_options(args)
         if options:
             o["env.options"] = options

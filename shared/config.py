@@ -180,11 +180,21 @@ class EnvConfig(Section):
     seeds_file: str | None = Field(
         default=None, description="JSON lines of seed transitions the learner trains on first"
     )
+    episodes_file: str = Field(
+        default="episodes.csv", description="its per-episode CSV, a file name in the run dir "
+        "(a fleet's envs write episodes-<actor>.csv each)")
 
     @field_validator("id")
     @classmethod
     def _id(cls, v: str) -> str:
         return check_name("env id", v)
+
+    @field_validator("episodes_file")
+    @classmethod
+    def _episodes_file(cls, v: str) -> str:
+        if not v.endswith(".csv"):
+            raise ValueError(f"episodes_file {v!r} must end in .csv")
+        return check_name("episodes_file", v)
 
 
 class ActorConfig(Section):
@@ -284,6 +294,11 @@ class RunConfig(Section):
     episodes: int = Field(default=100, ge=1, description="`rtmba run` stops after these")
     seed: int = Field(default=0, description="`rtmba run --seed` sets every service's")
     timeout_s: float | None = Field(default=None, gt=0, description="stop the run after this")
+    actors: int = Field(default=1, ge=1, le=64, description="`rtmba run`'s env+actor pairs (a "
+                        "fleet), all feeding one learner")
+    planners: int = Field(default=1, ge=1, le=16, description="`rtmba run`'s planners: each "
+                          "plans from every actor's state with its own seed; actors merge "
+                          "their values (root-parallel)")
 
     @field_validator("name")
     @classmethod

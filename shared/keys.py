@@ -7,6 +7,10 @@ import re
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
 
+def valid_name(name: str) -> bool:
+    return bool(_NAME.match(name))
+
+
 def check_name(what: str, name: str) -> str:
     """Run names and service ids become key chunks: no '/', '*', '$', '?' or '#'."""
     if not _NAME.match(name):

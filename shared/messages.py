@@ -15,6 +15,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSeriali
 
 from shared.description import EnvSpec
 from shared.grid import Grid
+from shared.keys import valid_name
 
 SCHEMA_VERSION = 1
 
@@ -29,6 +30,25 @@ def _finite_float(x: Any) -> float:
 
 
 FiniteFloat = Annotated[float, BeforeValidator(_finite_float)]
+
+
+def _seqs_by_id(x: Any) -> dict[str, int]:
+    """Sequence numbers by actor or env id (a fleet's), each id a valid key chunk."""
+    if not isinstance(x, dict):
+        raise ValueError(f"expected a map of id to sequence number, got {type(x).__name__}")
+    if len(x) > 1024:
+        raise ValueError(f"{len(x)} ids, more than 1024")
+    out: dict[str, int] = {}
+    for key, value in x.items():
+        if not isinstance(key, str) or not valid_name(key):
+            raise ValueError(f"id {key!r} must be 1-64 letters, digits, '_', '-' or '.'")
+        if isinstance(value, bool) or not isinstance(value, int) or value < -1:
+            raise ValueError(f"sequence number of {key!r} must be an integer >= -1")
+        out[key] = value
+    return out
+
+
+SeqsById = Annotated[dict[str, int], BeforeValidator(_seqs_by_id)]
 
 
 def _state_vector(x: Any) -> list[float]:
@@ -140,6 +160,8 @@ class Experience(Message):
     model_version: int = Field(default=-1, description="model the action came from (-1: none)")
     obs_seq: int = Field(default=-1, ge=-1,
                          description="the env's seq of the observation s2 arrived in (-1: none)")
+    env_id: str = Field(default="", max_length=64,
+                        description="the env it happened in (a fleet's learner tracks each)")
 
     @model_validator(mode="after")
     def _same_length(self) -> Experience:
@@ -169,6 +191,10 @@ class ModelSnapshot(Message):
     obs_seq: int = Field(default=-1, ge=-1, description="the newest env observation whose "
                          "transition is learned (-1: none): a budgeted planner plans from a "
                          "root once the model has learned the step into it")
+    experience_seqs: SeqsById = Field(default_factory=dict, description="highest contiguous "
+                                      "seq learned by actor (a fleet's; experience_seq is the "
+                                      "highest of them)")
+    obs_seqs: SeqsById = Field(default_factory=dict, description="obs_seq by env")
     model: dict[str, Any] | None = None
     t: FiniteFloat = 0.0
 
@@ -183,6 +209,10 @@ class Policy(Message):
     model_version: int = -1
     experience_seq: int = -1
     root_seq: int = -1
+    root_env: str = Field(default="", max_length=64, description="the env root_seq is of "
+                          "(a planner serving a fleet plans from each actor's state)")
+    experience_seqs: SeqsById = Field(default_factory=dict,
+                                      description="the model's experience_seqs")
     rollouts: int = Field(default=0, ge=0)
     complete: bool = Field(default=False, description="values converged (value iteration)")
     full: bool = False

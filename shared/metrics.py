@@ -141,3 +141,9 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     raise TypeError(f"cannot write {type(obj).__name__} as JSON")
+
+
+def metrics_file_name(service: str, service_id: str) -> str:
+    """``metrics/<name>.json`` in the run dir: ``actor.json`` for the first (default-id)
+    instance of a service, ``actor-actor1.json`` for the others of a fleet."""
+    return f"{service}.json" if service_id == f"{service}0" else f"{service}-{service_id}.json"

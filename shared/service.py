@@ -16,7 +16,7 @@ from shared.config import BusConfig
 from shared.description import EnvSpec
 from shared.messages import Description
 from shared.messages import Metrics as MetricsMessage
-from shared.metrics import Metrics, write_json_atomic
+from shared.metrics import Metrics, metrics_file_name, write_json_atomic
 
 
 def setup_logging(name: str, level: int = logging.INFO) -> logging.Logger:
@@ -58,7 +58,8 @@ class ServiceRuntime:
         self.metrics = Metrics()
         self.run_dir = Path(run_dir) if run_dir else None
         self.metrics_path = (
-            self.run_dir / "metrics" / f"{service}.json" if self.run_dir else None
+            self.run_dir / "metrics" / metrics_file_name(service, service_id)
+            if self.run_dir else None
         )
         self._restore_metrics()
         self.bus = open_bus(bus_config, run, service, self.metrics)

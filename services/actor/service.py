@@ -72,7 +72,7 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
 
         def publish_experiences(records: list[dict[str, Any]]) -> None:
             exp_pub.put(ExperienceBatch(run=run, source=cfg.id, experiences=[
-                Experience(run=run, actor_id=cfg.id, **r) for r in records]))
+                Experience(run=run, actor_id=cfg.id, env_id=cfg.env_id, **r) for r in records]))
             rt.metrics.inc("experience_messages")
             rt.metrics.inc("experiences_sent", len(records))
 
@@ -95,7 +95,7 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
             last = int(params.get("to", str(log.next_seq - 1)))
             records = log.range(first, last)
             return [ExperienceBatch(run=run, source=cfg.id, experiences=[
-                Experience(run=run, actor_id=cfg.id, **r) for r in records])]
+                Experience(run=run, actor_id=cfg.id, env_id=cfg.env_id, **r) for r in records])]
 
         rt.bus.queryable(keys.experience_log(cfg.id), answer_range)
 

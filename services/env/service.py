@@ -71,7 +71,7 @@ class EnvService:
             run=run, env_id=cfg.id, spec=self.spec, max_steps=cfg.max_steps, mode=cfg.mode,
             rate_hz=cfg.rate_hz if cfg.mode == "free" else None,
         )
-        self.episodes = EpisodeLog(self.rt.run_dir / "episodes.csv" if self.rt.run_dir else None)
+        self.episodes = EpisodeLog(self.rt.run_dir / cfg.episodes_file if self.rt.run_dir else None)
         self.state_path = (self.rt.state_dir() or Path()) / "env.json" if run_dir else None
         self.seq = self._restore_seq()
         self._action_lock = threading.Condition()

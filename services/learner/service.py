@@ -22,6 +22,7 @@ from services.learner.agents import absorb, publishes_policy
 from shared.config import BusConfig, LearnerConfig
 from shared.description import EnvSpec
 from shared.experience_log import ExperienceLog
+from shared.keys import valid_name
 from shared.messages import Experience, ExperienceBatch, ModelSnapshot, Observation, Policy
 from shared.service import ServiceRuntime, fetch_description
 from shared.transition import Transition
@@ -52,6 +53,7 @@ class LearnerService:
         self._gap_asked: dict[str, float] = {}
         self.version = 0
         self.obs_seq = -1  # the newest env observation whose transition is learned
+        self.obs_seqs: dict[str, int] = {}  # that, by env (a fleet has several)
         self.latest: ModelSnapshot | None = None
 
     # -- start -------------------------------------------------------------------------
@@ -138,7 +140,7 @@ class LearnerService:
             if r["actor_id"] != SEED_SOURCE:
                 self.contiguous[r["actor_id"]] = max(self.contiguous[r["actor_id"]], r["aseq"])
             batch.append(experience_to_transition(r))
-            self.obs_seq = max(self.obs_seq, int(r.get("obs_seq", -1)))
+            self._saw_obs(str(r.get("env_id") or self.env_id), int(r.get("obs_seq", -1)))
         absorb(self.agent, batch)
         if self.version_path is not None and self.version_path.exists():
             self.version = int(json.loads(self.version_path.read_text())["version"])
@@ -215,25 +217,39 @@ class LearnerService:
                 "seq": self.checkpoint.next_seq, "actor_id": actor, "aseq": aseq,
                 "s": exp.s, "a": exp.a, "r": exp.r, "s2": exp.s2, "terminal": exp.terminal,
                 "truncated": exp.truncated, "obs_seq": exp.obs_seq,
+                "env_id": exp.env_id or self.env_id,
             })
         started = time.perf_counter()
         changed = absorb(self.agent, batch)
         for exp, _, _ in items:
-            self.obs_seq = max(self.obs_seq, exp.obs_seq)
+            self._saw_obs(exp.env_id or self.env_id, exp.obs_seq)
         self.rt.metrics.observe("update_ms", (time.perf_counter() - started) * 1e3)
         self.rt.metrics.inc("learned", len(batch))
         self.rt.metrics.inc("updates")
         return changed
 
+    def _saw_obs(self, env_id: str, obs_seq: int) -> None:
+        if obs_seq < 0:
+            return
+        self.obs_seq = max(self.obs_seq, obs_seq)
+        self.obs_seqs[env_id] = max(self.obs_seqs.get(env_id, -1), obs_seq)
+
+    def _experience_seqs(self) -> dict[str, int]:
+        # Ids that are no key chunk cannot travel in a snapshot (their experiences still
+        # count in experience_seq).
+        return {a: s for a, s in self.contiguous.items() if a != SEED_SOURCE and valid_name(a)}
+
     def _publish(self, changed: bool) -> None:
         seq = max(self.contiguous.values(), default=-1)
+        seqs, obs_seqs = self._experience_seqs(), dict(self.obs_seqs)
         learned = int(self.rt.metrics.get("learned"))
         if changed:
             self.version += 1
             self.latest = ModelSnapshot(
                 run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
                 version=self.version, experience_seq=seq, learned=learned,
-                obs_seq=self.obs_seq, model=self.agent.snapshot(), t=time.time(),
+                obs_seq=self.obs_seq, experience_seqs=seqs, obs_seqs=obs_seqs,
+                model=self.agent.snapshot(), t=time.time(),
             )
             self.model_pub.put(self.latest)
             self.rt.metrics.inc("model_versions")
@@ -243,12 +259,14 @@ class LearnerService:
             self.model_pub.put(ModelSnapshot(
                 run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
                 version=self.version, experience_seq=seq, learned=learned,
-                obs_seq=self.obs_seq, t=time.time(),
+                obs_seq=self.obs_seq, experience_seqs=seqs, obs_seqs=obs_seqs, t=time.time(),
             ))
             if self.latest is not None:
                 self.latest.experience_seq = seq
                 self.latest.learned = learned
                 self.latest.obs_seq = self.obs_seq
+                self.latest.experience_seqs = seqs
+                self.latest.obs_seqs = obs_seqs
 
     def run(self) -> None:
         self._ask_for_missed()
