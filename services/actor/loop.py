@@ -117,6 +117,8 @@ class ActorLoop:
         self.metrics.inc("policies_received")
         if backfill:
             self.metrics.set("stale_policy_replies", self.table.stale_replies)
+        if self.table.combined_rows:
+            self.metrics.set("root_parallel_rows", self.table.combined_rows)
         with self._cond:
             self._cond.notify_all()
 
@@ -242,10 +244,12 @@ class ActorLoop:
     # -- budgeted ----------------------------------------------------------------------
 
     def _ready(self, obs: Observation, row: Row | None) -> bool:
-        if row is None or row.experience_seq < self.last_experience_seq:
+        if row is None or row.origin.learned_from(self.cfg.id) < self.last_experience_seq:
             return False
         budget = self.cfg.rollouts or 1
-        return row.complete or (row.root_seq == obs.seq and row.rollouts >= budget)
+        # A planner serving a fleet names the env of the root it planned from.
+        own_root = row.root_seq == obs.seq and row.root_env in ("", self.cfg.env_id)
+        return row.complete or (own_root and row.rollouts >= budget)
 
     def run_budgeted(self) -> None:
         while not self.stop.is_set():

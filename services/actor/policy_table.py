@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,6 +24,16 @@ class Origin:
     rollouts: int
     complete: bool
     received: float
+    root_env: str = ""
+    # Highest experience learned by actor (a fleet's); empty: experience_seq says it.
+    experience_seqs: dict[str, int] = field(default_factory=dict)
+    planner_id: str = ""
+
+    def learned_from(self, actor_id: str) -> int:
+        """The highest of ``actor_id``'s experiences the values were planned on."""
+        if self.experience_seqs:
+            return self.experience_seqs.get(actor_id, -1)
+        return self.experience_seq
 
 
 @dataclass(slots=True, frozen=True)
@@ -51,6 +61,10 @@ class Row:
     @property
     def rollouts(self) -> int:
         return self.origin.rollouts
+
+    @property
+    def root_env(self) -> str:
+        return self.origin.root_env
 
     @property
     def complete(self) -> bool:
@@ -87,6 +101,12 @@ class PolicyTable:
     message of the same planner; such a stale reply only fills states the table lacks and
     never replaces newer rows or the whole table. Live messages always merge: a restarted
     planner counts its versions from 1 again.
+
+    Several planners searching from the same root (root-parallel): once a second planner
+    is heard, a state's rows from the planners' searches of one root (the same env and
+    seq) are combined, the action values averaged with the planners' rollouts as weights
+    and the rollouts added, so K rollouts split across P planners count as K. Each
+    planner's newest row replaces its own earlier one; a newer root's replaces them all.
     """
 
     def __init__(self, max_rows: int = 1_000_000) -> None:
@@ -97,6 +117,10 @@ class PolicyTable:
         self._newest_live: dict[str, int] = {}  # per planner
         self.stale_replies = 0
         self.grid: GridValues | None = None
+        # Per state, each planner's newest row from the newest root searched (once two
+        # planners are heard).
+        self.parts: dict[bytes, dict[str, Row]] = {}
+        self.combined_rows = 0  # rows that combined two or more planners' searches
         self._merging = threading.Lock()  # a backfill and a live message may merge at once
 
     def merge(self, msg: Policy, backfill: bool = False) -> None:
@@ -107,7 +131,8 @@ class PolicyTable:
         now = time.monotonic()
         stale = backfill and msg.version <= self._newest_live.get(msg.planner_id, -1)
         origin = Origin(msg.model_version, msg.version, msg.experience_seq, msg.root_seq,
-                        msg.rollouts, msg.complete, now)
+                        msg.rollouts, msg.complete, now, msg.root_env,
+                        dict(msg.experience_seqs), msg.planner_id)
         # One conversion per message, not per row: at 100 Hz the planner sends about as
         # many messages as the actor ticks, each with dozens of rows.
         if msg.grid is not None:
@@ -128,11 +153,41 @@ class PolicyTable:
         if not backfill:
             self._newest_live[msg.planner_id] = msg.version
         if msg.full or len(self.rows) + len(fresh) > self.max_rows:
+            self.parts = {}
             self.rows = fresh  # one assignment: a reader sees the old or the new table
         else:
+            if len(self._newest_live) > 1 and origin.root_seq >= 0 and not origin.complete:
+                fresh = {key: self._combined(key, row) for key, row in fresh.items()}
             self.rows.update(fresh)
         self.newest_version = max(self.newest_version, msg.version)
         self.received_at = now
+
+    def _combined(self, key: bytes, row: Row) -> Row:
+        """``row`` combined with the other planners' rows of the same state from a search
+        of the same root (see the class notes)."""
+        if len(self.parts) >= self.max_rows:
+            self.parts = {}
+        mine = row.origin
+        root = (mine.root_env, mine.root_seq)
+        parts = self.parts.get(key)
+        if parts is None:  # rows from before a second planner was heard, or full tables
+            old = self.rows.get(key)
+            parts = {old.origin.planner_id: old} if old is not None else {}
+        newest = max((r.origin.root_seq for r in parts.values()
+                      if r.origin.root_env == mine.root_env), default=-1)
+        if newest > mine.root_seq and key in self.rows:
+            return self.rows[key]  # a late row of an older search of this env's
+        same = {p: r for p, r in parts.items()
+                if (r.origin.root_env, r.origin.root_seq) == root}
+        same[mine.planner_id] = row
+        self.parts[key] = same
+        if len(same) == 1:
+            return row
+        self.combined_rows += 1
+        weights = np.array([max(r.rollouts, 1) for r in same.values()], dtype=np.float64)
+        q = np.average(np.stack([r.q for r in same.values()]), axis=0, weights=weights)
+        return Row(q, replace(mine, rollouts=sum(r.rollouts for r in same.values()),
+                              model_version=max(r.model_version for r in same.values())))
 
     def _merge_grid(self, msg: Policy, origin: Origin, stale: bool, backfill: bool,
                     now: float) -> None:

@@ -96,3 +96,65 @@ def test_a_restarted_planner_counting_from_one_is_heard() -> None:
     table.merge(policy([[1, 2]], [[0, 5]], version=900))
     table.merge(policy([[1, 2]], [[8, 8]], version=1))  # live, after a planner restart
     assert table.lookup([1, 2]).q.tolist() == [8, 8]
+
+
+def search(planner: str, q: list[float], rollouts: int, root_seq: int, *,
+           root_env: str = "env0", version: int = 1) -> Policy:
+    return Policy(run="r", planner_id=planner, version=version, model_version=3,
+                  experience_seq=7, root_seq=root_seq, root_env=root_env, rollouts=rollouts,
+                  states=np.array([[1.0, 2.0]]), q=np.array([q]), t=time.time())
+
+
+def test_one_planner_alone_replaces_its_rows() -> None:
+    table = PolicyTable()
+    table.merge(search("p0", [1.0, 0.0], 10, root_seq=5))
+    table.merge(search("p0", [3.0, 0.0], 20, root_seq=5, version=2))
+    row = table.lookup([1.0, 2.0])
+    assert row.q.tolist() == [3.0, 0.0] and row.rollouts == 20
+
+
+def test_planners_searching_one_root_are_combined_by_their_rollouts() -> None:
+    table = PolicyTable()
+    table.merge(search("p0", [1.0, 0.0], 10, root_seq=5))
+    table.merge(search("p1", [4.0, 3.0], 30, root_seq=5))
+    row = table.lookup([1.0, 2.0])
+    assert row.q.tolist() == [3.25, 2.25] and row.rollouts == 40
+    # p0's newer message of the same search replaces its own part only.
+    table.merge(search("p0", [2.0, 2.0], 30, root_seq=5, version=2))
+    row = table.lookup([1.0, 2.0])
+    assert row.q.tolist() == [3.0, 2.5] and row.rollouts == 60
+
+
+def test_a_newer_root_starts_over_and_a_late_older_search_is_ignored() -> None:
+    table = PolicyTable()
+    table.merge(search("p0", [1.0, 0.0], 10, root_seq=5))
+    table.merge(search("p1", [4.0, 3.0], 10, root_seq=5))
+    table.merge(search("p0", [0.0, 9.0], 10, root_seq=6, version=2))
+    row = table.lookup([1.0, 2.0])
+    assert row.q.tolist() == [0.0, 9.0] and (row.root_seq, row.rollouts) == (6, 10)
+    table.merge(search("p1", [7.0, 7.0], 10, root_seq=5, version=2))  # late, older root
+    row = table.lookup([1.0, 2.0])
+    assert row.q.tolist() == [0.0, 9.0] and row.root_seq == 6
+    table.merge(search("p1", [2.0, 1.0], 30, root_seq=6, version=3))
+    row = table.lookup([1.0, 2.0])
+    assert row.q.tolist() == [1.5, 3.0] and row.rollouts == 40
+
+
+def test_roots_of_different_envs_are_different_searches() -> None:
+    table = PolicyTable()
+    table.merge(search("p0", [1.0, 0.0], 10, root_seq=5, root_env="env0"))
+    table.merge(search("p1", [5.0, 0.0], 10, root_seq=5, root_env="env1"))
+    row = table.lookup([1.0, 2.0])
+    assert row.q.tolist() == [5.0, 0.0] and row.root_env == "env1" and row.rollouts == 10
+
+
+def test_rows_say_what_each_actor_s_experience_they_were_planned_on() -> None:
+    table = PolicyTable()
+    msg = search("p0", [1.0, 0.0], 10, root_seq=5)
+    msg.experience_seqs = {"actor0": 12, "actor1": 4}
+    table.merge(msg)
+    origin = table.lookup([1.0, 2.0]).origin
+    assert origin.learned_from("actor0") == 12 and origin.learned_from("actor1") == 4
+    assert origin.learned_from("actor2") == -1
+    table.merge(search("p0", [1.0, 0.0], 10, root_seq=6, version=2))
+    assert table.lookup([1.0, 2.0]).origin.learned_from("anyone") == 7  # no map: the scalar
