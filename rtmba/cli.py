@@ -255,8 +255,11 @@ def run_service(args: argparse.Namespace) -> int:
     elif args.command == "planner":
         from services.planner.service import serve as serve_planner
 
+        # Root-parallel planners share the actor's budget: K rollouts from P planners.
+        rollouts = (None if cfg.actor.rollouts is None
+                    else -(-cfg.actor.rollouts // cfg.run.planners))
         serve_planner(cfg.planner, cfg.actor.env_id, run, bus, run_dir, 1.0 / cfg.actor.rate_hz,
-                      cfg.actor.rollouts, cfg.actor.budget_timeout_s)
+                      rollouts, cfg.actor.budget_timeout_s)
     return 0
 
 

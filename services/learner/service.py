@@ -88,25 +88,25 @@ class LearnerService:
 
     def _start_policy_mode(self, spec: EnvSpec) -> None:
         keys = self.rt.bus.keys
-        self._root: Observation | None = None
-        self._root_answered = -1
+        # Each env's newest live observation (a fleet's actors each need their state's row).
+        self._roots: dict[str, Observation] = {}
+        self._root_answered: dict[str, int] = {}
         self._touched_sent = 0.0
         self.policy_version = 0
         self.latest_policy: Policy | None = None
         self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
                                                 drop_when_congested=False)
-        self.rt.bus.subscribe(keys.env_observation(self.env_id), Observation, self._on_root,
+        self.rt.bus.subscribe(keys.env_observation("*"), Observation, self._on_root,
                               check=observation_check(spec))
         self.rt.bus.queryable(keys.policy(self.cfg.id),
                               lambda _p: [self.latest_policy] if self.latest_policy else [])
 
     def _on_root(self, obs: Observation) -> None:
         if not (obs.terminated or obs.truncated):
-            self._root = obs
+            self._roots[obs.env_id] = obs
             self._wake.set()
 
     def _publish_policy(self, learned: bool) -> None:
-        root = self._root
         states = np.zeros((0, self.spec.dim))
         now = time.monotonic()
         # Changed rows go out at most every TOUCHED_EVERY_S (Dyna changes ~1000 a step);
@@ -114,9 +114,11 @@ class LearnerService:
         if learned and now - self._touched_sent >= TOUCHED_EVERY_S:
             states = self.agent.touched_states()
             self._touched_sent = now
-        if root is not None and (learned or root.seq != self._root_answered):
+        answered = [root for env, root in list(self._roots.items())
+                    if learned or root.seq != self._root_answered.get(env)]
+        for root in answered:
             states = np.vstack([states, np.asarray(root.state, dtype=np.float64)[None, :]])
-            self._root_answered = root.seq
+            self._root_answered[root.env_id] = root.seq
         if len(states) == 0:
             return
         self.policy_version += 1
@@ -124,7 +126,9 @@ class LearnerService:
             run=self.run_name, planner_id=self.cfg.id, version=self.policy_version,
             model_version=self.policy_version, experience_seq=max(self.contiguous.values(),
                                                                   default=-1),
-            root_seq=root.seq if root is not None else -1, rollouts=1, complete=True,
+            experience_seqs=self._experience_seqs(),
+            root_seq=answered[0].seq if len(answered) == 1 else -1,
+            root_env=answered[0].env_id if len(answered) == 1 else "", rollouts=1, complete=True,
             states=states, q=self.agent.q_values(states), t=time.time(),
         )
         self.policy_pub.put(self.latest_policy)

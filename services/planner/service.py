@@ -1,11 +1,13 @@
-"""Planner service: newest model + the actor's current state in, action values out.
+"""Planner service: newest model + the actors' current states in, action values out.
 
-Real time: plans continuously from the newest root on the newest model. Budgeted: plans
-once per root, on the first model that has learned the step into that root (the model's
-``obs_seq`` reaches the root's last transition), so the actor's K planning updates are all
-made on the model it acts with; after ``cover_wait_s`` without such a model (an
-experience lost, a restarted actor; the actor's own budget timeout, by default) it plans on
-the model it has.
+One planner serves every actor of a run: each env's newest observation is a root
+(:mod:`services.planner.roots`), so a fleet's actors share the model loaded once and, for a
+planner that solves the whole table (value iteration), one solve. Real time: plans
+continuously on the newest model, from each live root in turn. Budgeted: plans once per
+root, on the first model that has learned the step into that root (the model's ``obs_seqs``
+reach the root's last transition), so the actor's K planning updates are all made on the
+model it acts with; after ``cover_wait_s`` without such a model (an experience lost, a
+restarted actor; the actor's own budget timeout, by default) it plans on the model it has.
 """
 
 from __future__ import annotations
@@ -17,8 +19,7 @@ import numpy as np
 import psutil
 
 from services.agents import make_planner
-from services.planner.action_history import ActionHistory
-from services.planner.taken_pairs import TakenPairs
+from services.planner.roots import Root, Roots
 from shared.config import BusConfig, PlannerConfig
 from shared.messages import ModelSnapshot, Observation, Policy
 from shared.service import ServiceRuntime, fetch_description
@@ -44,24 +45,16 @@ class PlannerService:
         self._model: ModelSnapshot | None = None  # newest with a model body, not yet loaded
         self.model_version = -1
         self.experience_seq = -1
+        self.experience_seqs: dict[str, int] = {}  # by actor, of the newest model or progress
         self._progress = False
-        self._root: Observation | None = None
-        self._root_history: tuple[int, ...] = ()  # the actions taken before the root
-        self._history = ActionHistory(0)
-        self._taken = TakenPairs()
+        self._roots = Roots(0)
         self._pairs: list[tuple[np.ndarray, int]] = []  # taken since the loop last looked
-        # Real rewards by episode since the loop last looked (for a core that scores its
-        # exploration by the episodes' returns, LEO), each observation's once.
+        # Real rewards by (global) episode since the loop last looked (for a core that
+        # scores its exploration by the episodes' returns, LEO), each observation's once.
         self._rewards: list[tuple[int, float]] = []
-        self._reward_seq = -1
-        self._root_seen = -1
-        # Budgeted: what the next plan waits for, and what the last plan was made on.
-        self._learned_obs_seq = -1  # newest observation whose step the model has learned
-        self._transition_seq = -1  # newest observation reached by a step (not a reset)
-        self._root_transition = -1  # that, as of the current root
-        self._root_since = 0.0  # when the current root arrived
-        self._planned_root = -1
-        self._planned_covered = False
+        # Budgeted: newest observation, by env, whose step the model has learned.
+        self._learned_obs_seqs: dict[str, int] = {}
+        self._learned_obs_seq = -1  # that from a learner that reports no env
         self._changed_since_step = False  # a model or progress since the last step
         self.version = 0
         self.latest: Policy | None = None
@@ -73,12 +66,13 @@ class PlannerService:
             return False
         self.spec = spec
         self.core = make_planner(spec, self.cfg, self.budget_rollouts)
-        self._history = ActionHistory(int(getattr(self.core, "history", 0)))
+        self._roots = Roots(int(getattr(self.core, "history", 0)))
         keys = self.rt.bus.keys
         self.policy_pub = self.rt.bus.publisher(keys.policy(self.cfg.id),
                                                 drop_when_congested=False)
         self.rt.bus.subscribe(keys.any("model"), ModelSnapshot, self._on_model)
-        self.rt.bus.subscribe(keys.env_observation(self.env_id), Observation, self._on_obs,
+        # Every env of the run: a fleet's actors each plan from their own env's state.
+        self.rt.bus.subscribe(keys.env_observation("*"), Observation, self._on_obs,
                               check=observation_check(spec))
         self.rt.bus.queryable(keys.policy(self.cfg.id), self._newest_policies)
         started = time.monotonic()
@@ -101,45 +95,41 @@ class PlannerService:
             if snap.experience_seq > self.experience_seq:
                 self.experience_seq = snap.experience_seq
                 self._progress = True
+            for actor, seq in snap.experience_seqs.items():
+                if seq > self.experience_seqs.get(actor, -1):
+                    self.experience_seqs[actor] = seq
+                    self._progress = True
             self._learned_obs_seq = max(self._learned_obs_seq, snap.obs_seq)
+            for env, seq in snap.obs_seqs.items():
+                self._learned_obs_seqs[env] = max(self._learned_obs_seqs.get(env, -1), seq)
         self._wake.set()
 
     def _on_obs(self, obs: Observation) -> None:
         with self._lock:
-            pair = self._taken.observe(obs)
+            pair, reward = self._roots.observe(obs, time.monotonic())
             if pair is not None:
                 self._pairs.append(pair)
-            if obs.seq > self._reward_seq:
-                self._reward_seq = obs.seq
-                self._rewards.append((obs.episode, obs.reward))
-            if obs.last_action is not None:
-                self._transition_seq = max(self._transition_seq, obs.seq)
-            if self._root is None or obs.seq >= self._root.seq:
-                self._root_history = self._history.observe(obs)
-                if self._root is None or obs.seq != self._root.seq:
-                    self._root_since = time.monotonic()
-                self._root = obs
-                self._root_transition = self._transition_seq
+            if reward is not None:
+                self._rewards.append(reward)
         self._wake.set()
 
-    def _budgeted_due(self, root_obs: Observation | None) -> bool:
-        """Budgeted: whether to plan now. Once per root, on a model that has learned the
-        step into it; again if the first plan had to go ahead without one and it came."""
-        if root_obs is None or root_obs.terminated or root_obs.truncated \
-                or not self.core.has_model:
-            return False
+    def _budgeted_root(self) -> Root | None:
+        """Budgeted: the root to plan from now, if any (see :meth:`Roots.due`)."""
+        if not self.core.has_model:
+            return None
         with self._lock:
-            covered = self._learned_obs_seq >= self._root_transition
-            waited = time.monotonic() - self._root_since
-        if root_obs.seq == self._planned_root:
-            due = covered and not self._planned_covered
-        else:
-            due = covered or waited >= self.cover_wait_s
-        if due:
-            self._planned_root, self._planned_covered = root_obs.seq, covered
-            if not covered:
-                self.rt.metrics.inc("plans_without_newest_model")
-        return due
+            due = self._roots.due(self._learned_obs_seqs, self._learned_obs_seq,
+                                  self.cover_wait_s, time.monotonic())
+        if due is None:
+            return None
+        root, covered = due
+        if not covered:
+            self.rt.metrics.inc("plans_without_newest_model")
+        return root
+
+    def _root_now(self) -> Root | None:
+        with self._lock:
+            return self._roots.next_in_turn()
 
     def run(self) -> None:
         first_policy_logged = False
@@ -150,8 +140,8 @@ class PlannerService:
             with self._lock:
                 snap, self._model = self._model, None
                 progress, self._progress = self._progress, False
-                root_obs, root_history = self._root, self._root_history
                 experience_seq = self.experience_seq
+                experience_seqs = dict(self.experience_seqs)
                 pairs, self._pairs = self._pairs, []
                 rewards, self._rewards = self._rewards, []
             model_changed = False
@@ -168,12 +158,15 @@ class PlannerService:
                 with self._lock:
                     self._pairs[:0] = pairs  # kept for the step that plans on them
                     self._rewards[:0] = rewards
-                if not self._budgeted_due(root_obs):
+                chosen = self._budgeted_root()
+                if chosen is None:
                     continue
                 with self._lock:
                     pairs, self._pairs = self._pairs, []
                     rewards, self._rewards = self._rewards, []
                 changed, self._changed_since_step = self._changed_since_step, False
+            else:
+                chosen = self._root_now()
             observe_pair = getattr(self.core, "observe_pair", None)
             if observe_pair is not None:
                 for state, action in pairs:
@@ -182,18 +175,21 @@ class PlannerService:
             if observe_reward is not None:  # before begin_episode: the ended episode's last
                 for episode, reward in rewards:
                     observe_reward(episode, reward)
-            root, root_seq, root_changed = None, -1, False
-            if root_obs is not None and not (root_obs.terminated or root_obs.truncated):
+            root, root_seq, root_env, root_changed, history = None, -1, "", False, ()
+            if chosen is not None:
+                root_obs = chosen.obs
                 root = np.asarray(root_obs.state, dtype=np.float64)
-                root_seq = root_obs.seq
-                root_changed = root_seq != self._root_seen
-                self._root_seen = root_seq
+                root_seq, root_env, history = root_obs.seq, chosen.env_id, chosen.history
+                root_changed = root_seq != chosen.seen_seq or len(self._roots.by_env) > 1
+                chosen.seen_seq = root_seq
                 begin_episode = getattr(self.core, "begin_episode", None)
                 if begin_episode is not None:  # a core whose model is drawn per episode
-                    begin_episode(root_obs.episode)
+                    with self._lock:
+                        episode = self._roots.episode(root_env, root_obs.episode)
+                    begin_episode(episode)
             started = time.perf_counter()
             rows = self.core.step(root, root_changed, changed, self.period_s,
-                                  history=root_history)
+                                  history=history)
             self.rt.metrics.observe("step_ms", (time.perf_counter() - started) * 1e3)
             self.rt.metrics.set("updates", self.core.updates)
             for name, value in self.core.table_stats().items():
@@ -204,7 +200,8 @@ class PlannerService:
             msg = Policy(
                 run=self.run_name, planner_id=self.cfg.id, version=self.version,
                 model_version=self.model_version, experience_seq=experience_seq,
-                root_seq=root_seq, rollouts=rows.rollouts, complete=rows.complete,
+                experience_seqs=experience_seqs, root_seq=root_seq, root_env=root_env,
+                rollouts=rows.rollouts, complete=rows.complete,
                 full=rows.full, states=rows.states, q=rows.q, grid=rows.grid, t=time.time(),
             )
             # Kept for late joiners before it goes out, so no query is answered with less
