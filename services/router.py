@@ -10,7 +10,7 @@ and with ``router.acl`` only the roles granted may publish on their keys
 from __future__ import annotations
 
 from shared.config import RouterConfig
-from shared.service import StopFlag, setup_logging
+from shared.process import StopFlag, setup_logging
 from shared.session import open_router
 
 

@@ -5,7 +5,9 @@ blend of the 2**D nodes of the cell around it (points outside the box are clippe
 surface). Nodes are numbered in C order: the last dimension varies fastest.
 
 A dimension whose low equals its high (a constant feature) has one node; every other
-dimension has at least two. Pure numpy and numba, no bus.
+dimension has at least two. Pure numpy, no bus; the interpolation's numba kernels are in
+:mod:`shared.grid_kernels`, loaded on the first interpolation (a grid that is only data, as
+in a message's validation, costs no numba).
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import numba as nb
 import numpy as np
 
 from shared.description import EnvSpec
@@ -28,9 +29,6 @@ MAX_GRID_NODES = 50_000_000
 # 90-170 ms with 9 on a loaded 2-core machine (benchmarks/grid_vi_time.py), about one
 # control period; 20**4 takes 3 to 4 times as long.
 DEFAULT_MAX_NODES = 50_625
-# A point this close to a node (in units of the node spacing) is that node: the weights are
-# then exactly 0 and 1, so values at the nodes come back unchanged despite rounding in x.
-_SNAP = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,14 +218,18 @@ class Grid:
         """The cell of each point, clipped into the box: its lowest node's flat number (M,)
         and the point's fraction of the way across the cell per dimension (M, D) in [0, 1]."""
         pts = self.points(x)
-        return _cells(pts, self.lows, self.spacing, self.counts, self.strides)
+        from shared import grid_kernels  # numba, on first use (see the module doc)
+
+        return grid_kernels.cells(pts, self.lows, self.spacing, self.counts, self.strides)
 
     def corners(self, x: Any) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation of M points: node numbers (M, 2**D) int64 and weights
         (M, 2**D) float64 summing to 1 per point. Corner k takes dimension d's upper node
         when bit D-1-d of k is set (so corners are in C order within a cell)."""
         base, frac = self.cells(x)
-        return _corners(base, frac, self.offsets)
+        from shared import grid_kernels
+
+        return grid_kernels.corners(base, frac, self.offsets)
 
     def interpolate(self, values: Any, x: Any) -> np.ndarray:
         """Values (N, ...) at the nodes blended at the points ``x``: (M, ...)."""
@@ -236,7 +238,9 @@ class Grid:
             raise ValueError(f"values have shape {v.shape}, expected ({self.size}, ...)")
         idx, w = self.corners(x)
         flat = np.ascontiguousarray(v.reshape(self.size, -1))
-        return _blend(idx, w, flat).reshape((idx.shape[0],) + v.shape[1:])
+        from shared import grid_kernels
+
+        return grid_kernels.blend(idx, w, flat).reshape((idx.shape[0],) + v.shape[1:])
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Grid):
@@ -287,84 +291,3 @@ def _check_sequence(name: str, value: Any) -> None:
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(
             value, (list, tuple, np.ndarray)):
         raise ValueError(f"{name} must be a list, got {type(value).__name__}")
-
-
-@nb.njit(cache=True)
-def _cells(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.ndarray,
-           strides: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    m, d = x.shape
-    base = np.zeros(m, dtype=np.int64)
-    frac = np.zeros((m, d))
-    for i in range(m):
-        base[i] = point_cell(x[i], lows, spacing, counts, strides, frac[i])
-    return base, frac
-
-
-@nb.njit(cache=True, inline="always")
-def point_cell(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.ndarray,
-               strides: np.ndarray, frac: np.ndarray) -> int:  # pragma: no cover - compiled
-    """One point's cell, clipped into the box: its lowest node's flat number, and the
-    point's fraction across the cell per dimension written into ``frac`` (D,)."""
-    b = 0
-    for j in range(x.shape[0]):
-        if counts[j] == 1:
-            frac[j] = 0.0
-            continue
-        u = (x[j] - lows[j]) / spacing[j]
-        top = counts[j] - 1
-        u = min(max(u, 0.0), float(top))
-        r = np.floor(u + 0.5)
-        if abs(u - r) <= _SNAP:
-            u = r
-        cell = min(int(np.floor(u)), top - 1)
-        frac[j] = u - cell
-        b += cell * strides[j]
-    return b
-
-
-@nb.njit(cache=True, inline="always")
-def corner_weights(base: int, frac: np.ndarray, offsets: np.ndarray, idx: np.ndarray,
-                   w: np.ndarray) -> None:  # pragma: no cover - compiled
-    """One point's 2**D corner node numbers and weights into ``idx`` and ``w``, from its
-    cell's lowest node ``base`` and fractions ``frac`` (D,): each dimension in turn doubles
-    the corners so far, its lower half keeping 1 - t and the upper half taking t."""
-    idx[0] = base
-    w[0] = 1.0
-    n = 1
-    for j in range(frac.shape[0]):
-        t = frac[j]
-        off = offsets[j]
-        for k in range(n - 1, -1, -1):
-            i0, w0 = idx[k], w[k]
-            idx[2 * k] = i0
-            w[2 * k] = w0 * (1.0 - t)
-            idx[2 * k + 1] = i0 + off
-            w[2 * k + 1] = w0 * t
-        n *= 2
-
-
-@nb.njit(cache=True)
-def _corners(base: np.ndarray, frac: np.ndarray,
-             offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
-    m, d = frac.shape
-    k = 1 << d
-    idx = np.empty((m, k), dtype=np.int64)
-    w = np.empty((m, k))
-    for i in range(m):
-        corner_weights(base[i], frac[i], offsets, idx[i], w[i])
-    return idx, w
-
-
-@nb.njit(cache=True)
-def _blend(idx: np.ndarray, w: np.ndarray, values: np.ndarray) -> np.ndarray:  # pragma: no cover
-    m, k = idx.shape
-    out = np.zeros((m, values.shape[1]))
-    for i in range(m):
-        for c in range(k):
-            wc = w[i, c]
-            if wc == 0.0:  # a zero weight adds nothing, even against an infinite value
-                continue
-            row = values[idx[i, c]]
-            for a in range(values.shape[1]):
-                out[i, a] += wc * row[a]
-    return out

@@ -1,11 +1,9 @@
-"""What every service process shares: logging, stop signals, metrics reporting, and
-waiting for the env's description (which every service but the env needs first)."""
+"""What every service process shares: logging and stop signals (:mod:`shared.process`),
+metrics reporting, and waiting for the env's description (which every service but the
+env needs first)."""
 
 from __future__ import annotations
 
-import logging
-import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -17,32 +15,7 @@ from shared.description import EnvSpec
 from shared.messages import Description
 from shared.messages import Metrics as MetricsMessage
 from shared.metrics import Metrics, metrics_file_name, write_json_atomic
-
-
-def setup_logging(name: str, level: int = logging.INFO) -> logging.Logger:
-    logging.basicConfig(
-        level=level,
-        stream=sys.stderr,
-        format=f"%(asctime)s {name} %(levelname)s %(message)s",
-    )
-    return logging.getLogger(f"rtmba.{name}")
-
-
-class StopFlag:
-    """Set by SIGINT/SIGTERM; services poll it or wait on it."""
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-
-    def install(self) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: self.event.set())
-
-    def is_set(self) -> bool:
-        return self.event.is_set()
-
-    def wait(self, timeout: float) -> bool:
-        return self.event.wait(timeout)
+from shared.process import StopFlag, setup_logging
 
 
 class ServiceRuntime:

@@ -1,4 +1,4 @@
-"""zenoh session set-up: explicit endpoints, multicast scouting always off.
+"""zenoh session set-up: explicit endpoints, multicast scouting and shared memory always off.
 
 TLS and user/password settings map onto zenoh 1.10's configuration keys
 (``transport/link/tls/*``, ``transport/auth/usrpwd/*``; checked against the schema
@@ -21,6 +21,10 @@ def _base(mode: str) -> zenoh.Config:
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    # Shared memory off: each session's 16 MiB pool becomes resident as payloads over 3 KiB
+    # cycle through it, in its owner and again in the router, which maps every client's
+    # (80 MB of a five-process run); a snapshot over loopback TCP costs a copy instead.
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     return conf
 
 

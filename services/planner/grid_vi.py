@@ -44,7 +44,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from shared.grid import Grid, corner_weights, point_cell
+from shared.grid import Grid
+from shared.grid_kernels import corner_weights, point_cell
 
 
 @dataclass(frozen=True)

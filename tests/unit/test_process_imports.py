@@ -1,0 +1,54 @@
+"""Each process loads only what it uses: numba (about 90 MB resident) in the learner and
+planner alone, and the router not even numpy. Checked in a fresh interpreter each, since
+this test run has long since imported everything."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+HEAVY = ("numba", "llvmlite", "scipy", "numpy", "pydantic", "zenoh")
+
+
+def loaded_after(code: str) -> set[str]:
+    """The heavy packages in sys.modules after running ``code`` in a new interpreter."""
+    probe = (f"{code}\nimport json, sys\n"
+             f"print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True,
+                         text=True, check=True, timeout=120)
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+@pytest.mark.parametrize("module", ["services.actor.service", "services.env.service",
+                                    "shared.messages", "shared.bus", "shared.validation"])
+def test_actor_env_and_messages_load_no_numba(module: str) -> None:
+    loaded = loaded_after(f"import {module}")
+    assert "numba" not in loaded and "llvmlite" not in loaded, f"{module} loads {loaded}"
+    assert "numpy" in loaded  # the probe sees what the module really imports
+
+
+def test_router_loads_neither_numba_nor_numpy() -> None:
+    loaded = loaded_after("import services.router")
+    assert loaded & {"numba", "numpy", "scipy"} == set(), loaded
+    assert "zenoh" in loaded
+
+
+def test_a_grid_loads_numba_only_when_it_interpolates() -> None:
+    as_data = ("from shared.grid import Grid\n"
+               "g = Grid.from_dict({'lows': [0.0], 'highs': [1.0], 'counts': [3]})\n"
+               "assert Grid.from_dict(g.to_dict()) == g")
+    assert "numba" not in loaded_after(as_data)
+    interpolating = as_data + ("\nv = g.interpolate([0.0, 1.0, 2.0], [0.25])\n"
+                               "assert abs(float(v[0]) - 0.5) < 1e-12")
+    assert "numba" in loaded_after(interpolating)
+
+
+def test_the_learner_and_planner_load_numba() -> None:
+    # The other side of the split: the texplore learner's trees and the planners are jitted.
+    assert "numba" in loaded_after("import services.learner.texplore.c45")
+    assert "numba" in loaded_after("import services.planner.vi_core")
