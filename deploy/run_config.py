@@ -91,6 +91,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         "run.timeout_s": args.timeout,
         "run.actors": getattr(args, "actors", None),
         "run.planners": getattr(args, "planners", None),
+        "run.learner_shards": getattr(args, "learner_shards", None),
     }
     if getattr(args, "steps", None) and not args.episodes:
         o["env.episodes"] = None  # the step budget ends the run
@@ -121,6 +122,9 @@ def run_from_args(args: argparse.Namespace) -> int:
         raise ConfigError(f"--local runs one actor and one planner in one process; "
                           f"{config.run.actors} actors and {config.run.planners} planners need "
                           "the bus: drop --local (or set run.actors and run.planners to 1)")
+    if local and config.run.learner_shards > 1:
+        raise ConfigError(f"--local runs one learner in one process; {config.run.learner_shards} "
+                          "learner shards need the bus: drop --local or --learner-shards")
     # The agent's own planner, unless a flag or the file chose one its model suits.
     chosen = (getattr(args, "planner", None)
               or _settings(getattr(args, "set", []) or []).get("planner", {}).get("algorithm")
@@ -160,6 +164,14 @@ def checked(config: Config, planner_chosen: str | None) -> Config:
         # Built once here, so a part that refuses this env says so before any process.
         make_learner(env.spec, config.learner.model_copy(
             update={"options": resolved.tables()[0]}))
+        if config.run.learner_shards > 1:  # as the last shard, which trains the fewest
+            shards = config.run.learner_shards
+            try:
+                make_learner(env.spec, config.learner.model_copy(update={
+                    "options": resolved.tables()[0], "shard": shards - 1, "shards": shards}))
+            except ValueError as exc:
+                raise ValueError(f"--learner-shards (run.learner_shards) {shards}: {exc}") \
+                    from None
     except (OptionError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
     finally:

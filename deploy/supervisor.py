@@ -126,7 +126,8 @@ class Supervisor:
     @staticmethod
     def _children(config: Config, run_dir: Path) -> list[Child]:
         """The router, then each service's processes: a fleet's N envs and N actors (actor
-        i acts in env i), one learner, P planners, each with its own id and seed."""
+        i acts in env i), one learner (or S shards of one, each told its part), P planners,
+        each with its own id and seed."""
         base = [sys.executable, "-m", "rtmba"]
         config_path = run_dir / "config.toml"
         common = ["--config", str(config_path), "--run-dir", str(run_dir)]
@@ -134,6 +135,8 @@ class Supervisor:
         env_ids = instance_ids(config.env.id, n)
         actor_ids = instance_ids(config.actor.id, n)
         planner_ids = instance_ids(config.planner.id, p)
+        shards = config.run.learner_shards
+        learner_ids = instance_ids(config.learner.id, shards)
 
         def child(service: str, service_id: str, alone: bool, extra: list[str]) -> Child:
             name = service if alone else service_id
@@ -149,7 +152,10 @@ class Supervisor:
                 "--id", env_id, "--seed", str(config.env.seed + FLEET_SEED_STRIDE * i),
                 "--episodes-file", actor_episodes_name(actor_id)]
             children.append(child("env", env_id, n == 1, extra))
-        children.append(child("learner", config.learner.id, True, []))
+        for k, learner_id in enumerate(learner_ids):
+            # Every shard has the learner's seed: its forests are the unsharded model's.
+            extra = [] if shards == 1 else ["--id", learner_id, "--shard", f"{k}/{shards}"]
+            children.append(child("learner", learner_id, shards == 1, extra))
         # Model-free agents publish their policy from the learner: no planner runs.
         if agent(config.learner.agent).planner is not None:
             for j, planner_id in enumerate(planner_ids):
@@ -422,7 +428,7 @@ class Supervisor:
             },
         }
         # A fleet or several planners: every instance's own metrics as well, by id.
-        for service in ("env", "actor", "planner"):
+        for service in ("env", "actor", "learner", "planner"):
             many = self._of(service)
             if len(many) > 1:
                 metrics[f"{service}s"] = {c.service_id: services[c.name] for c in many}

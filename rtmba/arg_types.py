@@ -25,3 +25,16 @@ def positive_float(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{value} must be greater than 0")
     return value
+
+
+def shard_of(text: str) -> tuple[int, int]:
+    """``i/S``: shard i (from 0) of S."""
+    shard, sep, shards = text.partition("/")
+    try:
+        i, n = int(shard), int(shards)
+    except ValueError:
+        i = n = -1
+    if not sep or n < 1 or not 0 <= i < n:
+        raise argparse.ArgumentTypeError(f"{text!r} is not i/S with 0 <= i < S (e.g. 0/2: the "
+                                         "first of two shards)")
+    return i, n

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rtmba.arg_types import positive_float, positive_int
+from rtmba.arg_types import positive_float, positive_int, shard_of
 from rtmba.env_flags import user_env_options
 from shared.config import Config, ConfigError, load
 
@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--planners", type=positive_int, metavar="P",
                      help="P planners searching from the same states with their own seeds; "
                           "the actors merge their values (default 1)")
+    run.add_argument("--learner-shards", type=positive_int, metavar="S",
+                     help="S learner processes, each training some of the model's outputs "
+                          "on every experience; the planners combine their parts (default 1)")
     timing = run.add_mutually_exclusive_group()
     timing.add_argument("--rate", type=positive_float, metavar="HZ",
                         help="real-time mode: actor control rate (default 10 Hz)")
@@ -170,6 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
     learner.add_argument("--env-id")
     learner.add_argument("--agent", metavar="NAME", help="the agent whose learner runs")
     learner.add_argument("--seed", type=int)
+    learner.add_argument("--shard", type=shard_of, metavar="I/S",
+                         help="train shard I (from 0) of S of the model's outputs")
 
     planner = sub.add_parser("planner", help="planning")
     _bus_args(planner)
@@ -225,6 +230,8 @@ def service_config(args: argparse.Namespace) -> Config:
     elif cmd == "learner":
         o.update({"learner.id": args.id, "actor.env_id": args.env_id,
                   "learner.agent": args.agent, "learner.seed": args.seed})
+        if args.shard is not None:
+            o["learner.shard"], o["learner.shards"] = args.shard
     elif cmd == "planner":
         o.update({"planner.id": args.id, "actor.env_id": args.env_id,
                   "planner.algorithm": args.algorithm, "planner.seed": args.seed})

@@ -151,11 +151,18 @@ def make_learner(spec: EnvSpec, cfg: LearnerConfig) -> Any:
     options = learner_options(entry, cfg.options)
     build = getattr(entry.learner, "from_options", entry.learner)
     try:
-        return build(spec, options, seed=cfg.seed)
+        learner = build(spec, options, seed=cfg.seed)
     except ValueError as exc:
         if str(exc).startswith("learner.options"):
             raise
         raise ValueError(f"learner.options for {cfg.agent}: {exc}") from None
+    if cfg.shards > 1:
+        shard = getattr(learner, "shard", None)  # a learner whose model splits by output
+        if shard is None:
+            raise ValueError(f"{cfg.agent}'s learner cannot be sharded (only texplore's "
+                             "forests split by output): use one learner shard")
+        shard(cfg.shard, cfg.shards)
+    return learner
 
 
 def make_planner(spec: EnvSpec, cfg: PlannerConfig, budget_rollouts: int | None = None,

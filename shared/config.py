@@ -253,6 +253,10 @@ class LearnerConfig(Section):
     id: str = Field(default="learner0", description="learner id: the key chunk model/<id>")
     agent: str = Field(default="rmax", min_length=1, description=AGENT_HELP)
     seed: int = Field(default=0, description="bagging and tree randomness")
+    shard: int = Field(default=0, ge=0, description="a sharded learner's part: this process "
+                       "trains shard `shard` of `shards` of the model's outputs")
+    shards: int = Field(default=1, ge=1, le=1024, description="the learner's processes (1: "
+                        "one learns the whole model)")
     options: dict[str, Any] = Field(
         default_factory=dict, description="the agent's learner options (see the tables "
         "below, and `rtmba agents`)")
@@ -261,6 +265,13 @@ class LearnerConfig(Section):
     @classmethod
     def _id(cls, v: str) -> str:
         return check_name("learner id", v)
+
+    @model_validator(mode="after")
+    def _shard(self) -> LearnerConfig:
+        if self.shard >= self.shards:
+            raise ValueError(f"shard {self.shard} of {self.shards}: the shards are numbered 0 "
+                             f"to {self.shards - 1}")
+        return self
 
 
 class PlannerConfig(Section):
@@ -299,6 +310,9 @@ class RunConfig(Section):
     planners: int = Field(default=1, ge=1, le=16, description="`rtmba run`'s planners: each "
                           "plans from every actor's state with its own seed; actors merge "
                           "their values (root-parallel)")
+    learner_shards: int = Field(default=1, ge=1, le=64, description="`rtmba run`'s learner "
+                                "processes: each trains some of the model's outputs' forests "
+                                "on every experience; planners combine their parts")
 
     @field_validator("name")
     @classmethod

@@ -195,8 +195,26 @@ class ModelSnapshot(Message):
                                       "seq learned by actor (a fleet's; experience_seq is the "
                                       "highest of them)")
     obs_seqs: SeqsById = Field(default_factory=dict, description="obs_seq by env")
+    # A sharded learner's part (docs/architecture.md): shard i of S trains some outputs'
+    # forests on every experience; parts that learned the same data combine.
+    shard: int = Field(default=0, ge=0, description="which shard of the learner this is")
+    shards: int = Field(default=1, ge=1, le=1024, description="the learner's shards (1: the "
+                        "whole model)")
+    outputs: list[int] = Field(default_factory=list, max_length=4096, description="the "
+                               "model's outputs this part carries (empty: all of them)")
     model: dict[str, Any] | None = None
     t: FiniteFloat = 0.0
+
+    @model_validator(mode="after")
+    def _part(self) -> ModelSnapshot:
+        if self.shard >= self.shards:
+            raise ValueError(f"shard {self.shard} of {self.shards}: shards are numbered 0 to "
+                             f"{self.shards - 1}")
+        if self.shards > 1 and not self.outputs:
+            raise ValueError(f"shard {self.shard} of {self.shards} names no outputs")
+        if any(o < 0 for o in self.outputs) or len(set(self.outputs)) != len(self.outputs):
+            raise ValueError("outputs must be distinct output indices >= 0")
+        return self
 
 
 class Policy(Message):

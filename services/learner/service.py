@@ -14,6 +14,7 @@ import threading
 import time
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -64,6 +65,10 @@ class LearnerService:
             return False
         self.spec = spec
         self.agent = make_learner(spec, self.cfg)
+        # A shard's snapshots say which part of the model they carry.
+        self.part: dict[str, Any] = {} if self.cfg.shards == 1 else {
+            "shard": self.cfg.shard, "shards": self.cfg.shards,
+            "outputs": list(self.agent.part_outputs)}
         state_dir = self.rt.state_dir()
         self.version_path: Path | None = state_dir / "version.json" if state_dir else None
         self.checkpoint = ExperienceLog(state_dir / "learned.log" if state_dir else None,
@@ -253,7 +258,7 @@ class LearnerService:
                 run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
                 version=self.version, experience_seq=seq, learned=learned,
                 obs_seq=self.obs_seq, experience_seqs=seqs, obs_seqs=obs_seqs,
-                model=self.agent.snapshot(), t=time.time(),
+                model=self.agent.snapshot(), t=time.time(), **self.part,
             )
             self.model_pub.put(self.latest)
             self.rt.metrics.inc("model_versions")
@@ -264,6 +269,7 @@ class LearnerService:
                 run=self.run_name, learner_id=self.cfg.id, agent=self.agent.name,
                 version=self.version, experience_seq=seq, learned=learned,
                 obs_seq=self.obs_seq, experience_seqs=seqs, obs_seqs=obs_seqs, t=time.time(),
+                **self.part,
             ))
             if self.latest is not None:
                 self.latest.experience_seq = seq

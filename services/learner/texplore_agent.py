@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar, Literal
 
+from services.learner.shards import shard_outputs
 from services.learner.texplore import TexploreModel
 from shared.description import EnvSpec
 from shared.options import option
@@ -64,6 +65,14 @@ class TexploreAgent:
             self.model = TexploreModel(spec, seed=seed, **kwargs)
         except ValueError as exc:
             raise ValueError(f"learner.options: {exc}") from None
+
+    def shard(self, shard: int, shards: int) -> list[int]:
+        """Train only shard ``shard`` of ``shards``'s outputs (a sharded learner's part);
+        the outputs it trains."""
+        outputs = shard_outputs(self.model.trained_outputs(), shard, shards)
+        self.model.train_only(outputs)
+        self.part_outputs = outputs
+        return outputs
 
     def absorb(self, batch: list[Transition]) -> bool:
         if not batch:

@@ -19,6 +19,7 @@ import numpy as np
 import psutil
 
 from services.agents import make_planner
+from services.planner.model_parts import ModelParts
 from services.planner.roots import Root, Roots
 from shared.config import BusConfig, PlannerConfig
 from shared.messages import ModelSnapshot, Observation, Policy
@@ -42,6 +43,8 @@ class PlannerService:
         self.rt = ServiceRuntime("planner", cfg.id, run, bus, run_dir)
         self._lock = threading.Lock()
         self._wake = threading.Event()
+        # A sharded learner's parts, handed on combined once a consistent set has come.
+        self._parts = ModelParts(self.rt.metrics.observe)
         self._model: ModelSnapshot | None = None  # newest with a model body, not yet loaded
         self.model_version = -1
         self.experience_seq = -1
@@ -86,6 +89,10 @@ class PlannerService:
         return [p for p in (self.latest, self.latest_rows) if p is not None]
 
     def _on_model(self, snap: ModelSnapshot) -> None:
+        combined = self._parts.offer(snap)  # itself, unless it is a shard's part
+        if combined is None:
+            return
+        snap = combined
         with self._lock:
             if snap.version < self.model_version:
                 return

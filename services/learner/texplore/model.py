@@ -157,6 +157,9 @@ class TexploreModel:
         # the relation inputs (the last ones) win the C4.5 trees' exact ties (-1: no preference)
         self._prefer_from = self.n_inputs - self.n_relations if self.n_relations and \
             relation_ties else -1
+        # A learner shard trains only these outputs' forests (None: every output); each
+        # forest has its own generator, so a shard's forests are the unsharded model's.
+        self.owned: frozenset[int] | None = None
         self._reset()
 
     def _reset(self) -> None:
@@ -178,6 +181,8 @@ class TexploreModel:
         self._ranges = np.array(ranges + [max(spec.reward_range, 1e-9)]
                                 + ([1.0] if spec.episodic else [])
                                 + ([1.0] if self.joint else []))
+        # Child o is SeedSequence(seed, spawn_key=(o,)): each forest's stream depends on
+        # (seed, output index) alone, so a learner shard's forests match the whole's.
         seeds = np.random.SeedSequence(self.seed).spawn(len(tols))
         self.forests: list[Any] = [
             M5Output(self.n_trees, self.skip_prob, self.bag_prob, rng_, sq, self.smooth_k)
@@ -214,6 +219,21 @@ class TexploreModel:
     def num_experiences(self) -> int:
         return self._n
 
+    def trained_outputs(self) -> list[int]:
+        """The outputs whose forests learn (with joint effects not the per-feature ones)."""
+        return [o for o in range(len(self.forests)) if not (self.joint and o < self.dim)]
+
+    def train_only(self, outputs: list[int]) -> None:
+        """From now on train only ``outputs``' forests (a learner shard's part); before the
+        first experience, so every forest it trains has seen all of them."""
+        if self._n:
+            raise ValueError("a model can be sharded only before its first experience")
+        unknown = sorted(set(outputs) - set(self.trained_outputs()))
+        if unknown:
+            raise ValueError(f"outputs {unknown} are not among this model's trained outputs "
+                             f"{self.trained_outputs()}")
+        self.owned = frozenset(outputs)
+
     def add_batch(self, transitions: list[Transition], histories: list[Any] | None = None) -> None:
         """Absorb every transition that arrived since the last update, in order.
 
@@ -242,7 +262,7 @@ class TexploreModel:
         self._n += 1
         x = self._x
         for o, value in enumerate(self._outputs(s, float(t.r), s2, bool(t.terminal))):
-            if value is not None:
+            if value is not None and (self.owned is None or o in self.owned):
                 self.forests[o].add(i, value, x)
         for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
                         (s, a, float(t.r), s2, bool(t.terminal), h), strict=True):
@@ -522,8 +542,8 @@ class TexploreModel:
         targets = [self._outputs(s[i], float(r[i]), s2[i], bool(term[i])) for i in range(n)]
         x = self._x[: max(n, 1)]
         for o, forest in enumerate(self.forests):
-            if n and targets[0][o] is None:
-                continue  # an untrained per-feature forest (joint effects)
+            if (n and targets[0][o] is None) or (self.owned is not None and o not in self.owned):
+                continue  # an untrained forest (joint effects' per-feature ones, a shard's)
             values = np.array([tg[o] for tg in targets], dtype=np.float64)
             rows = [np.nonzero(member[:, o, t])[0].tolist() for t in range(self.n_trees)]
             forest.refit(x, values, rows)
