@@ -70,3 +70,29 @@ def test_two_planners_search_the_same_root_and_the_actor_combines_them(
     # (A planner slower to start than the other may cost the first action a budget
     # timeout: the actor waits for the rollouts of both.)
     assert actor.get("fallback_actions", 0) == 0
+
+
+def test_a_stopped_fleet_resumes_each_actor_where_it_was(processes: Processes,
+                                                         tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    first = processes.start(rtmba_cmd(
+        "run", "--env", "taxi", "--agent", "rmax", "--actors", "2", "--episodes", "4",
+        "--rollouts", "1", "--seed", "5", "--max-steps", "200", "--run-dir", str(run_dir),
+        "--timeout", "200"), log=tmp_path / "first.log")
+    assert first.wait(timeout=220) == 0, (tmp_path / "first.log").read_text()[-3000:]
+    before = rows(run_dir / "episodes.csv")
+    learned_before = read_json(run_dir / "metrics.json")["experiences"]["learned"]
+    second = processes.start(rtmba_cmd(
+        "run", "--resume", str(run_dir), "--episodes", str(len(before) + 4), "--timeout",
+        "200"), log=tmp_path / "second.log")
+    assert second.wait(timeout=220) == 0, (tmp_path / "second.log").read_text()[-3000:]
+    after = rows(run_dir / "episodes.csv")
+    assert len(after) >= len(before) + 4
+    assert after[:len(before)] == before  # nothing merged twice, nothing rewritten
+    assert [int(r["episode"]) for r in after] == list(range(1, len(after) + 1))
+    for actor in ("actor0", "actor1"):
+        own = rows(run_dir / f"episodes-{actor}.csv")
+        assert [int(r["episode"]) for r in own] == list(range(1, len(own) + 1))
+        merged = [int(r["actor_episode"]) for r in after if r["actor"] == actor]
+        assert merged == sorted(merged) and len(set(merged)) == len(merged)
+    assert read_json(run_dir / "metrics.json")["experiences"]["learned"] > learned_before
