@@ -42,8 +42,10 @@ def _read(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
-def _sample(run_dir: Path, actors: list[str]) -> tuple[float, int, int, int] | None:
-    """(time, sent by all actors, learned, actors reporting) from the metrics files."""
+def _sample(run_dir: Path, actors: list[str], learners: list[str]
+            ) -> tuple[float, int, int, int] | None:
+    """(time, sent by all actors, learned by the slowest learner shard, actors reporting)
+    from the metrics files."""
     metrics = run_dir / "metrics"
     sent, reporting = 0, 0
     for actor in actors:
@@ -51,19 +53,22 @@ def _sample(run_dir: Path, actors: list[str]) -> tuple[float, int, int, int] | N
         if "experiences_sent" in values:
             sent += int(values["experiences_sent"])
             reporting += 1
-    learner = _read(metrics / metrics_file_name("learner", "learner0"))
-    if not learner:
-        return None
-    learned = int(learner.get("learned", 0)) - int(learner.get("seed_experiences", 0))
-    return time.monotonic(), sent, learned, reporting
+    learned = []
+    for learner_id in learners:
+        values = _read(metrics / metrics_file_name("learner", learner_id))
+        if not values:
+            return None
+        learned.append(int(values.get("learned", 0)) - int(values.get("seed_experiences", 0)))
+    return time.monotonic(), sent, min(learned), reporting
 
 
 def measure(n: int, args: argparse.Namespace, root: Path) -> dict[str, Any]:
     run_dir = root / f"actors-{n}"
     actors = instance_ids("actor0", n)
+    learners = instance_ids("learner0", args.learner_shards)
     cmd = [sys.executable, "-m", "rtmba", "run", "--env", args.env, "--agent", args.agent,
            "--actors", str(n), "--rate", str(args.rate), "--seed", "1", "--quiet",
-           "--run-dir", str(run_dir)]
+           "--learner-shards", str(args.learner_shards), "--run-dir", str(run_dir)]
     log = (root / f"actors-{n}.log").open("wb")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env(),
                             cwd=REPO, start_new_session=True)
@@ -72,13 +77,13 @@ def measure(n: int, args: argparse.Namespace, root: Path) -> dict[str, Any]:
     try:
         # The window opens once every actor is acting (start-up is not the learner's load).
         while time.monotonic() - started < args.startup_s and proc.poll() is None:
-            s = _sample(run_dir, actors)
+            s = _sample(run_dir, actors, learners)
             if s is not None and s[3] == n and s[1] > 0:
                 break
             time.sleep(0.5)
         window_start = time.monotonic()
         while time.monotonic() - window_start < args.seconds and proc.poll() is None:
-            s = _sample(run_dir, actors)
+            s = _sample(run_dir, actors, learners)
             if s is not None:
                 samples.append(s)
             time.sleep(1.0)
@@ -133,6 +138,8 @@ def main() -> int:
                    help="longest wait for every actor to start acting")
     p.add_argument("--slack-s", type=float, default=2.0,
                    help="backlog allowed, in seconds of the fleet's experience")
+    p.add_argument("--learner-shards", type=int, default=1,
+                   help="learner processes sharing the model's outputs (rtmba run's)")
     p.add_argument("--keep", action="store_true", help="keep the run directories")
     args = p.parse_args()
     try:
@@ -153,6 +160,7 @@ def main() -> int:
     held = [n for n in sizes if results[str(n)].get("held")]
     print(json.dumps({
         "env": args.env, "agent": args.agent, "rate_hz": args.rate,
+        "learner_shards": args.learner_shards,
         "window_s": args.seconds, "slack_s": args.slack_s,
         "max_actors_held": max(held) if held else 0,
         "by_actors": results,
