@@ -1,7 +1,11 @@
 """A C4.5-style classification tree over a shared, growing experience table.
 
 The tree never owns data: callers pass the input matrix ``x`` (one row per experience) and
-the class ids ``y`` (int, one per row); each node keeps the row indices that reach it.
+the class ids ``y`` (int, one per row). Only the leaves keep row indices (each row is in
+exactly one leaf); an inner node's rows are its leaves' (:func:`subtree_rows`), gathered when
+a rebuild or shrinkage needs them. Keeping them at every node on the path, as the
+reference does, held each row once per level: most of the learner's growth with its
+experiences.
 
 Candidate tests at a node, for every input and every distinct value ``v`` seen there except
 the largest: ``x > v`` and ``x == v`` (no ``==`` for the smallest value, where it would equal
@@ -31,6 +35,7 @@ EQ = 1  # test ``x[feature] == threshold``
 MIN_GAIN_RATIO = 1e-4
 REBUILD_BELOW = 0.75  # rebuild when the leaf gave the observed output less than this
 _TIE_TOL = 1e-12
+_NO_ROWS = np.empty(0, dtype=np.int64)  # an inner node's idx (its rows are its leaves')
 
 
 # -- jitted core ----------------------------------------------------------------------------
@@ -223,8 +228,9 @@ class Split:
 
 
 class Node:
-    """A leaf (``split is None``: predicts ``classes`` with ``counts``) or a test node whose
-    ``true``/``false`` children take the rows passing/failing the test."""
+    """A leaf (``split is None``: predicts ``classes`` with ``counts`` and holds its rows'
+    indices ``idx``) or a test node whose ``true``/``false`` children take the rows
+    passing/failing the test (its ``idx`` is empty: :func:`subtree_rows` gathers them)."""
 
     __slots__ = ("idx", "split", "true", "false", "classes", "counts")
 
@@ -276,6 +282,7 @@ class C45Tree:
         self.min_gain_ratio = min_gain_ratio
         self.rng_state = new_rng_state(rng if rng is not None else np.random.default_rng())
         self.root: Node | None = None
+        self.size = 0  # rows in the tree (the leaves' together)
         self.version = 0  # bumped whenever the tree's predictions may have changed
         # bumped when the nodes or a leaf's set of classes change; between bumps only the
         # counts of the leaves listed in ``dirty_leaves`` changed (for incremental flattening)
@@ -285,7 +292,7 @@ class C45Tree:
 
     @property
     def num_experiences(self) -> int:
-        return 0 if self.root is None else int(self.root.idx.size)
+        return self.size
 
     # -- building -------------------------------------------------------------------------
 
@@ -301,7 +308,9 @@ class C45Tree:
         feat, kind, thr, tch, fch, start, end, perm, counts = build_subtree(
             x, y, idx, int(y.max()) + 1, self.skip_prob, self.min_gain_ratio, self.rng_state,
             given, self.prefer_from)
-        nodes = [Node(perm[start[k]:end[k]]) for k in range(feat.size)]
+        # A leaf's rows copied out of ``perm``, so that the permutation is freed.
+        nodes = [Node(perm[start[k]:end[k]].copy() if feat[k] < 0 else _NO_ROWS)
+                 for k in range(feat.size)]
         for k, node in enumerate(nodes):
             if feat[k] < 0:
                 nz = np.nonzero(counts[k])[0]
@@ -315,6 +324,7 @@ class C45Tree:
         """Batch (re)build from the rows ``idx``."""
         idx = np.asarray(idx, dtype=np.int64)
         self.root = self._build(idx, x, y) if idx.size else None
+        self.size = int(idx.size)
         self.version += 1
         self._shape_changed()
         self.rebuilds += 1
@@ -337,16 +347,17 @@ class C45Tree:
         if self.root is None:
             self.fit(np.array([i]), x, y)
             return True
-        small = self.root.idx.size <= 1
+        small = self.size <= 1
         path: list[Node] = []
         node = self.root
         while True:
             path.append(node)
-            node.idx = np.append(node.idx, i)
             if node.is_leaf:
                 break
             node = node.true if node.passes(row) else node.false  # type: ignore[assignment]
         leaf = path[-1]
+        leaf.idx = np.append(leaf.idx, i)
+        self.size += 1
         if not small and leaf.prob_of(cls) >= REBUILD_BELOW:
             # Right enough: only the leaf's counts change.
             if self._count_into(leaf, cls):
@@ -378,7 +389,8 @@ class C45Tree:
     def _rebuild_path(self, path: list[Node], x: np.ndarray, y: np.ndarray) -> None:
         parent: Node | None = None
         for node in path:
-            split = self.best_split(node.idx, x, y)
+            rows = subtree_rows(node)
+            split = self.best_split(rows, x, y)
             old = node.split
             if split is not None and old is not None and (split.feature, split.kind,
                                                           split.threshold) == (
@@ -386,8 +398,8 @@ class C45Tree:
                 parent = node
                 continue
             # The test changed: rebuild this whole subtree (its root uses the drawn split).
-            fresh = self._build(node.idx, x, y, root_split=split) if split is not None else \
-                self._leaf(node.idx, y)
+            fresh = self._build(rows, x, y, root_split=split) if split is not None else \
+                self._leaf(rows, y)
             if parent is None:
                 self.root = fresh
             elif parent.true is node:
@@ -426,11 +438,11 @@ class C45Tree:
         if self.root is None:
             return None
         node: Node = self.root
-        p = _class_counts(y, node.idx, n_classes)
+        p = _class_counts(y, subtree_rows(node), n_classes)
         p /= p.sum()
         while not node.is_leaf:
             node = node.true if node.passes(row) else node.false  # type: ignore[assignment]
-            p = _shrink(_class_counts(y, node.idx, n_classes), p, k)
+            p = _shrink(_class_counts(y, subtree_rows(node), n_classes), p, k)
         nz = np.nonzero(p > 0)[0]
         return nz, p[nz] / p[nz].sum()
 
@@ -444,6 +456,22 @@ class C45Tree:
                 stack.append(node.false)  # type: ignore[arg-type]
                 stack.append(node.true)  # type: ignore[arg-type]
         return out
+
+
+def subtree_rows(node: Node) -> np.ndarray:
+    """The row indices that reach ``node``: its leaves' together (a leaf's own ``idx``)."""
+    if node.is_leaf:
+        return node.idx
+    parts: list[np.ndarray] = []
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        if n.is_leaf:
+            parts.append(n.idx)
+        else:
+            stack.append(n.false)  # type: ignore[arg-type]
+            stack.append(n.true)  # type: ignore[arg-type]
+    return np.concatenate(parts)
 
 
 def _class_counts(y: np.ndarray, idx: np.ndarray, n_classes: int) -> np.ndarray:
@@ -468,7 +496,7 @@ def shrunk_leaf_distributions(tree: C45Tree, y: np.ndarray, n_classes: int, k: f
     out: dict[int, np.ndarray] = {}
     if tree.root is None:
         return out
-    root = _class_counts(y, tree.root.idx, n_classes)
+    root = _class_counts(y, subtree_rows(tree.root), n_classes)
     stack = [(tree.root, root / root.sum())]
     while stack:
         node, p = stack.pop()
@@ -477,5 +505,6 @@ def shrunk_leaf_distributions(tree: C45Tree, y: np.ndarray, n_classes: int, k: f
             continue
         for child in (node.true, node.false):
             assert child is not None
-            stack.append((child, _shrink(_class_counts(y, child.idx, n_classes), p, k)))
+            stack.append((child, _shrink(_class_counts(y, subtree_rows(child), n_classes), p,
+                                         k)))
     return out
