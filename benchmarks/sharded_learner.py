@@ -130,7 +130,7 @@ def system(shards: int, args: argparse.Namespace, root: Path) -> dict[str, Any]:
 
 def plot(result: dict[str, Any], path: Path) -> None:
     """Bars per shard count: the offline update (slowest shard), and in the system run the
-    slowest shard's publish_ms and the planner's model_ready_ms (medians)."""
+    slowest shard's update_ms and publish_ms and the planner's model_ready_ms (medians)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -145,6 +145,8 @@ def plot(result: dict[str, Any], path: Path) -> None:
             hists = system_runs[s].get(field) or {}
             return max((h["p50"] for h in hists.values() if h), default=float("nan"))
 
+        series["system: learner update_ms (absorb), slowest shard"] = [
+            worst(s, "update_ms_by_shard") for s in counts]
         series["system: learner publish_ms, slowest shard"] = [
             worst(s, "publish_ms_by_shard") for s in counts]
         series["system: planner model_ready_ms"] = [
