@@ -82,6 +82,9 @@ def test_the_same_seed_gives_the_same_run(tmp_path: Path) -> None:
     (["--agent", "texplore", "--learner-opt", "history=1"], "must be equal"),
     (["--agent", "texplore", "--set", "actor.rate_hzz=3"], "did you mean 'rate_hz'"),
     (["--agent", "texplore", "--set", "bus.mode=peer"], "SECTION one of"),
+    (["--agent", "rmax", "--actors", "3"], "3 actors and 1 planners need the bus"),
+    (["--agent", "texplore", "--planners", "2"], "1 actors and 2 planners need the bus"),
+    (["--agent", "rmax", "--set", "run.actors=0"], "actors"),
 ])
 def test_bad_options_are_refused_before_anything_runs(tmp_path: Path, capsys, flags,
                                                       said) -> None:
