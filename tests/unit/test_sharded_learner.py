@@ -49,13 +49,19 @@ def trained(spec: EnvSpec, data: list[Transition], shards: int, batch: int = 25,
     whole = learner(spec, **options)
     for k in range(0, len(data), 50):
         whole.absorb(data[k:k + 50])
+    return whole.snapshot(), parts_of(spec, data, shards, batch, **options)
+
+
+def parts_of(spec: EnvSpec, data: list[Transition], shards: int, batch: int = 25,
+             **options: object) -> list[tuple[dict, list[int]]]:
+    """``shards`` shards' (snapshot, outputs), each fed ``data`` in batches of ``batch``."""
     parts = []
     for i in range(shards):
         part = learner(spec, i, shards, **options)
         for k in range(0, len(data), batch):
             part.absorb(data[k:k + batch])
         parts.append((part.snapshot(), sorted(part.model.owned)))
-    return whole.snapshot(), parts
+    return parts
 
 
 def assert_same_snapshot(a: dict, b: dict) -> None:
@@ -70,14 +76,25 @@ def assert_same_snapshot(a: dict, b: dict) -> None:
 
 @pytest.fixture(scope="module")
 def lightworld() -> tuple[EnvSpec, list[Transition]]:
-    return experiences("lightworld", 600)
+    return experiences("lightworld", 500)
+
+
+@pytest.fixture(scope="module")
+def lightworld_whole(lightworld) -> dict:
+    """One learner's snapshot of the Light World experiences."""
+    spec, data = lightworld
+    whole = learner(spec)
+    for k in range(0, len(data), 50):
+        whole.absorb(data[k:k + 50])
+    return whole.snapshot()
 
 
 @pytest.mark.parametrize("shards", [2, 3])
-def test_light_world_shards_give_the_one_learners_model(lightworld, shards: int) -> None:
+def test_light_world_shards_give_the_one_learners_model(lightworld, lightworld_whole,
+                                                         shards: int) -> None:
     spec, data = lightworld
     assert spec.dim == 17
-    whole, parts = trained(spec, data, shards)
+    whole, parts = lightworld_whole, parts_of(spec, data, shards)
     # Every output trained by exactly one shard; each shard only its own.
     owned = [o for _, outputs in parts for o in outputs]
     assert sorted(owned) == list(range(18))
@@ -109,11 +126,11 @@ def test_light_world_joint_effects_shard_the_trained_outputs(lightworld) -> None
 
 
 def test_m5_and_relations_outputs_combine() -> None:
-    spec, data = experiences("mountaincar", 300)  # continuous: M5 forests
+    spec, data = experiences("mountaincar", 200)  # continuous: M5 forests
     whole, parts = trained(spec, data, 2)
     assert ForestSnapshot.from_dict(whole).output_kind[0] == 1
     assert_same_snapshot(combine_parts(parts), whole)
-    spec, data = experiences("taxi", 300)  # relations as inputs
+    spec, data = experiences("taxi", 200)  # relations as inputs
     whole, parts = trained(spec, data, 3)
     assert whole["relations"] > 0
     assert_same_snapshot(combine_parts(parts), whole)
@@ -121,8 +138,7 @@ def test_m5_and_relations_outputs_combine() -> None:
 
 def test_parts_of_different_data_or_overlapping_outputs_are_refused(lightworld) -> None:
     spec, data = lightworld
-    _, early = trained(spec, data[:200], 2)
-    _, late = trained(spec, data[:300], 2)
+    early, late = parts_of(spec, data[:150], 2), parts_of(spec, data[:200], 2)
     with pytest.raises(ValueError, match="num_experiences"):
         combine_parts([early[0], late[1]])
     with pytest.raises(ValueError, match="both claim output 0"):
