@@ -182,7 +182,8 @@ class PlannerService:
             if observe_reward is not None:  # before begin_episode: the ended episode's last
                 for episode, reward in rewards:
                     observe_reward(episode, reward)
-            root, root_seq, root_env, root_changed, history = None, -1, "", False, ()
+            root, root_seq, root_env, root_changed = None, -1, "", False
+            history: tuple[int, ...] = ()
             if chosen is not None:
                 root_obs = chosen.obs
                 root = np.asarray(root_obs.state, dtype=np.float64)
