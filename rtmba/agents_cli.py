@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from services.agents import AGENTS, LEARNERS, PLANNERS, Agent
+from services.agents import AGENTS, LEARNERS, PLANNERS, Agent, load_part
 from shared.options import describe
 
 
@@ -77,10 +77,10 @@ def agents_markdown() -> str:
         planner = f"`{entry.planner.name}`" if entry.planner else "none"
         lines.append(f"| `{entry.name}` | `{entry.learner.name}` | {planner} | "
                      f"{entry.exploration} | {entry.summary} |")
-    for part in LEARNERS.values():
-        lines += _table(part, "learner.options")
-    for part in PLANNERS.values():
-        lines += _table(part, "planner.options")
+    for path in LEARNERS.values():
+        lines += _table(load_part(path), "learner.options")
+    for path in PLANNERS.values():
+        lines += _table(load_part(path), "planner.options")
     return "\n".join(lines)
 
 

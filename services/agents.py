@@ -10,86 +10,118 @@ with ``name``, ``Options`` and the interface of :mod:`services.learner.agents` o
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import importlib
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from functools import cache
+from typing import TYPE_CHECKING, Any
 
-from services.learner.bayes_dp import BayesDPAgent
-from services.learner.beb import BEBAgent
-from services.learner.boss import BOSSAgent
-from services.learner.doormax import DoormaxAgent
-from services.learner.dyna import DynaAgent
-from services.learner.factored_rmax import FactoredRMaxAgent
-from services.learner.gp_learner import GPModelLearner
-from services.learner.met_rmax import MetRMaxAgent
-from services.learner.qlearning import QLearningAgent
-from services.learner.rmax import RMaxAgent
-from services.learner.sarsa import SarsaLambdaAgent
-from services.learner.texplore_agent import TexploreAgent
-from services.planner.forest_planner import PlannerChoice, forest_planner
-from services.planner.forest_table import check_tabulable
-from services.planner.gridvi_core import GridVICore
-from services.planner.uct_core import UCTCore
-from services.planner.vi_core import ValueIterationCore
 from shared.config import Config, LearnerConfig, PlannerConfig
 from shared.description import EnvSpec
 from shared.options import OptionError, as_table, close_match, parse
 
+if TYPE_CHECKING:
+    from services.planner.forest_planner import PlannerChoice
+
+# Parts are named by "module:attribute" and imported on first use, so that a process loads
+# only the parts it runs (a learner's own model, a planner's own core: numba, scipy and
+# the other agents' modules stay out of the actor, the env and the other parts' processes).
+LEARNERS: dict[str, str] = {
+    "rmax": "services.learner.rmax:RMaxAgent",
+    "texplore": "services.learner.texplore_agent:TexploreAgent",
+    "qlearning": "services.learner.qlearning:QLearningAgent",
+    "sarsa": "services.learner.sarsa:SarsaLambdaAgent",
+    "dyna": "services.learner.dyna:DynaAgent",
+    "factored-rmax": "services.learner.factored_rmax:FactoredRMaxAgent",
+    "met-rmax": "services.learner.met_rmax:MetRMaxAgent",
+    "doormax": "services.learner.doormax:DoormaxAgent",
+    "beb": "services.learner.beb:BEBAgent",
+    "boss": "services.learner.boss:BOSSAgent",
+    "bayes-dp": "services.learner.bayes_dp:BayesDPAgent",
+    "gp": "services.learner.gp_learner:GPModelLearner",
+}
+# Every planner any agent uses, by name.
+PLANNERS: dict[str, str] = {
+    "value_iteration": "services.planner.vi_core:ValueIterationCore",
+    "uct": "services.planner.uct_core:UCTCore",
+    "gridvi": "services.planner.gridvi_core:GridVICore",
+}
+
+
+@cache
+def load_part(path: str) -> Any:
+    """The attribute ``path`` ("module:attribute") names, its module imported now."""
+    module, _, attribute = path.partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
 
 @dataclass(frozen=True)
 class Agent:
-    """``learner`` and ``planner`` are part classes (``planner`` None: the learner publishes
-    the policy itself); ``exploration`` is how the actor picks from the action values it
-    holds; ``learner_options`` / ``planner_options`` are this agent's presets, which a
-    config may override. ``planner_by_env`` picks another planner from the env's
+    """``learner`` and ``planner`` name part classes (``planner`` None: the learner
+    publishes the policy itself) by their keys in :data:`LEARNERS` and :data:`PLANNERS`;
+    the properties ``learner`` and ``planner`` are the classes, imported on first use.
+    ``exploration`` is how the actor picks from the action values it holds;
+    ``learner_options`` / ``planner_options`` are this agent's presets, which a config may
+    override. ``planner_by_env`` ("module:function") picks another planner from the env's
     description (and the learner's options) when the user names no planner and sets no
     planner option; None keeps ``planner``."""
 
     name: str
     summary: str
-    learner: type[Any]  # a learner class: name, Options, model_kind, the learner interface
-    planner: type[Any] | None  # a planner class: name, Options, accepts, the core interface
+    learner_name: str  # a learner class: name, Options, model_kind, the learner interface
+    planner_name: str | None  # a planner class: name, Options, accepts, the core interface
     exploration: str = "greedy"
     learner_options: Mapping[str, Any] = field(default_factory=dict)
     planner_options: Mapping[str, Any] = field(default_factory=dict)
-    planner_by_env: Callable[[EnvSpec, Any], PlannerChoice | None] | None = None
+    planner_by_env_path: str | None = None
+
+    @property
+    def learner(self) -> type[Any]:
+        return load_part(LEARNERS[self.learner_name])
+
+    @property
+    def planner(self) -> type[Any] | None:
+        if self.planner_name is None:
+            return None
+        return load_part(PLANNERS[self.planner_name])
+
+    @property
+    def planner_by_env(self) -> Callable[[EnvSpec, Any], PlannerChoice | None] | None:
+        if self.planner_by_env_path is None:
+            return None
+        return load_part(self.planner_by_env_path)
 
 
 AGENTS: dict[str, Agent] = {a.name: a for a in (
     Agent("rmax", "R-Max: counts per state-action, unknown pairs worth Vmax; value iteration",
-          RMaxAgent, ValueIterationCore),
+          "rmax", "value_iteration"),
     Agent("texplore", "TEXPLORE: random forests of C4.5/M5 trees predicting relative effects; "
           "UCT(lambda) on the forest (value iteration with explicit exploration where the "
-          "env's discrete states can be listed in full)", TexploreAgent, UCTCore,
-          planner_by_env=forest_planner),
+          "env's discrete states can be listed in full)", "texplore", "uct",
+          planner_by_env_path="services.planner.forest_planner:forest_planner"),
     Agent("qlearning", "Q-learning, tabular or tile-coded; epsilon-greedy 0.1; no planner",
-          QLearningAgent, None, "epsilon"),
+          "qlearning", None, "epsilon"),
     Agent("sarsa", "SARSA(lambda) with tile coding and replacing traces; epsilon-greedy 0.1",
-          SarsaLambdaAgent, None, "epsilon"),
+          "sarsa", None, "epsilon"),
     Agent("dyna", "Dyna-Q: tabular Q plus simulated updates from a learned model",
-          DynaAgent, None, "epsilon"),
+          "dyna", None, "epsilon"),
     Agent("factored-rmax", "factored R-Max: counts per feature on the env's declared DBN, "
-          "unknown pairs worth Vmax; value iteration", FactoredRMaxAgent, ValueIterationCore),
+          "unknown pairs worth Vmax; value iteration", "factored-rmax", "value_iteration"),
     Agent("met-rmax", "Met-R-Max: factored R-Max learning each factor's parents (at most k) "
-          "with the adaptive k-meteorologists; value iteration", MetRMaxAgent,
-          ValueIterationCore),
+          "with the adaptive k-meteorologists; value iteration", "met-rmax",
+          "value_iteration"),
     Agent("doormax", "DOORMAX: effects under conjunctions of the env's relations, unknown "
-          "pairs worth Vmax; value iteration", DoormaxAgent, ValueIterationCore),
+          "pairs worth Vmax; value iteration", "doormax", "value_iteration"),
     Agent("beb", "BEB: sparse Dirichlet posterior mean plus a beta / (1 + n) reward bonus; "
-          "value iteration", BEBAgent, ValueIterationCore),
+          "value iteration", "beb", "value_iteration"),
     Agent("boss", "BOSS: K models sampled from sparse Dirichlet posteriors, merged "
           "optimistically, drawn again when a pair reaches B visits; value iteration",
-          BOSSAgent, ValueIterationCore),
+          "boss", "value_iteration"),
     Agent("bayes-dp", "Bayesian DP: one model sampled from sparse Dirichlet posteriors per "
-          "episode, acted on greedily; value iteration", BayesDPAgent, ValueIterationCore),
+          "episode, acted on greedily; value iteration", "bayes-dp", "value_iteration"),
     Agent("gp-rmax", "GP-RMAX: a Gaussian process per feature and action (ARD), optimistic "
-          "where uncertain; value iteration on a grid", GPModelLearner, GridVICore),
+          "where uncertain; value iteration on a grid", "gp", "gridvi"),
 )}
-
-# Every planner any agent uses, by name.
-PLANNERS: dict[str, type[Any]] = {a.planner.name: a.planner for a in AGENTS.values()
-                             if a.planner is not None}
-LEARNERS: dict[str, type[Any]] = {a.learner.name: a.learner for a in AGENTS.values()}
 
 
 def _named(table: dict[str, Any], name: str, what: str, prefix: str = "") -> Any:
@@ -107,14 +139,39 @@ def agent(name: str) -> Agent:
 
 
 def planner_class(name: str) -> type[Any]:
-    return _named(PLANNERS, name, "planner", "planner.algorithm: ")
+    return load_part(_named(PLANNERS, name, "planner", "planner.algorithm: "))
+
+
+class _BelongsElsewhere(Mapping[str, str]):
+    """Hints for keys that are options of another part, worked out (importing every part)
+    only when a key is not one of ``part``'s own."""
+
+    def __init__(self, part: type[Any], section: str) -> None:
+        self._part, self._section = part, section
+        self._hints: dict[str, str] | None = None
+
+    def _table(self) -> dict[str, str]:
+        if self._hints is None:
+            self._hints = _belongs_elsewhere(self._part, self._section)
+        return self._hints
+
+    def __getitem__(self, key: str) -> str:
+        return self._table()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._table())
+
+    def __len__(self) -> int:
+        return len(self._table())
 
 
 def _belongs_elsewhere(part: type[Any], section: str) -> dict[str, str]:
     """Hints for keys that are options of another part: where they go instead."""
     hints: dict[str, str] = {}
-    others = [(c, "learner", "learner.options", "--learner-opt") for c in LEARNERS.values()]
-    others += [(c, "planner", "planner.options", "--planner-opt") for c in PLANNERS.values()]
+    others = [(load_part(c), "learner", "learner.options", "--learner-opt")
+              for c in LEARNERS.values()]
+    others += [(load_part(c), "planner", "planner.options", "--planner-opt")
+               for c in PLANNERS.values()]
     for other, role, other_section, flag in others:
         if other is part:
             continue
@@ -135,14 +192,14 @@ def learner_options(spec_agent: Agent, raw: Mapping[str, Any]) -> Any:
     """The learner's options: the agent's presets, then ``raw`` (learner.options)."""
     part = spec_agent.learner
     return parse(part.Options, {**spec_agent.learner_options, **raw}, "learner.options",
-                 part.name, _belongs_elsewhere(part, "learner.options"))
+                 part.name, _BelongsElsewhere(part, "learner.options"))
 
 
 def planner_options(planner: type[Any], spec_agent: Agent | None, raw: Mapping[str, Any]) -> Any:
     presets = dict(spec_agent.planner_options) if spec_agent and \
-        spec_agent.planner is planner else {}
+        spec_agent.planner_name == planner.name else {}
     return parse(planner.Options, {**presets, **raw}, "planner.options", planner.name,
-                 _belongs_elsewhere(planner, "planner.options"))
+                 _BelongsElsewhere(planner, "planner.options"))
 
 
 def make_learner(spec: EnvSpec, cfg: LearnerConfig) -> Any:
@@ -177,13 +234,13 @@ def make_planner(spec: EnvSpec, cfg: PlannerConfig, budget_rollouts: int | None 
 def planner_for(entry: Agent, chosen: str | None) -> str | None:
     """The planner an agent runs: its own, or ``chosen`` where its learner's model suits
     that planner; None for an agent without one."""
-    if entry.planner is None:
-        if chosen is not None and chosen != entry.planner:
+    if entry.planner_name is None:
+        if chosen is not None:
             raise OptionError(f"--planner {chosen}: {entry.name} runs no planner (its learner "
                               "publishes the policy)")
         return None
     if chosen is None:
-        return entry.planner.name
+        return entry.planner_name
     part = planner_class(chosen)
     kind = getattr(entry.learner, "model_kind", None)
     if kind not in part.accepts:
@@ -248,8 +305,9 @@ def _check_pair(entry: Agent, planner: type[Any], lopts: Any, popts: Any, spec: 
                           "must be equal: the model's input and the planner's state both hold "
                           "the last k actions")
     kind = getattr(entry.learner, "model_kind", None)
-    if planner is ValueIterationCore:
+    if planner.name == "value_iteration":
         if kind == "forest":
+            check_tabulable = load_part("services.planner.forest_table:check_tabulable")
             check_tabulable(spec, lh)
         elif popts.explores:
             raise OptionError("planner.options exploration, ee_* and exact_k are for a "

@@ -52,3 +52,46 @@ def test_the_learner_and_planner_load_numba() -> None:
     # The other side of the split: the texplore learner's trees and the planners are jitted.
     assert "numba" in loaded_after("import services.learner.texplore.c45")
     assert "numba" in loaded_after("import services.planner.vi_core")
+
+
+def modules_after(code: str, names: tuple[str, ...]) -> set[str]:
+    """Which of the modules ``names`` are in sys.modules after ``code``, in a new interpreter."""
+    probe = (f"{code}\nimport json, sys\n"
+             f"print(json.dumps([m for m in {names!r} if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True,
+                         text=True, check=True, timeout=120)
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+PARTS = ("services.learner.rmax", "services.learner.texplore_agent",
+         "services.learner.gp_learner", "services.planner.vi_core", "services.planner.uct_core",
+         "services.planner.gridvi_core", "numba")
+
+
+def test_the_registry_imports_only_the_parts_a_process_builds() -> None:
+    assert modules_after("import services.agents", PARTS) == set()
+    build_rmax = ("from services.agents import make_learner, resolve\n"
+                  "from services.env.registry import make_env\n"
+                  "from shared.config import LearnerConfig\n"
+                  "make_learner(make_env('taxi', None, 1).spec, LearnerConfig(agent='rmax'))")
+    assert modules_after(build_rmax, PARTS) == {"services.learner.rmax"}
+
+
+def test_a_misplaced_option_still_names_the_part_it_belongs_to() -> None:
+    # The hints import every part, but only once a key is not the part's own.
+    from services.agents import agent, learner_options
+    from shared.options import OptionError
+
+    with pytest.raises(OptionError, match="n_trees: not an option of rmax; it is an option "
+                                          "of the texplore learner"):
+        learner_options(agent("rmax"), {"n_trees": 3})
+
+
+def test_every_registry_path_names_the_part_of_its_key() -> None:
+    from services.agents import AGENTS, LEARNERS, PLANNERS, load_part
+
+    for key, path in {**LEARNERS, **PLANNERS}.items():
+        assert load_part(path).name == key, path
+    for entry in AGENTS.values():
+        assert entry.learner.name == entry.learner_name
+        assert entry.planner is None or entry.planner.name == entry.planner_name

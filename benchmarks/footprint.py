@@ -1,0 +1,146 @@
+"""Memory footprint of a whole TEXPLORE Taxi run: every process's peak resident set.
+
+Two runs of the product's own command, one per step count (default 6,000 and 50,000):
+
+    rtmba run --env taxi --agent texplore --steps N --rate 100 --seed 1 --quiet
+
+Real time at ``--rate`` Hz (the actor acts at that rate on whatever plan the planner has),
+so that 50,000 steps take minutes instead of hours: memory, not reward, is measured here,
+and the learner still learns TEXPLORE's full model from every one of the N experiences
+(the growth with experiences is the point). The planner is the env's default for TEXPLORE
+(value iteration over Taxi's 500 states).
+
+The per-process peaks are the supervisor's own (``run.peak_rss_mb_by_service`` in the run's
+metrics.json: each child's resident set sampled every second), read generically, so a fleet's
+``actor0``, ``actor1``, ... appear under their names. ``total_mb_*`` is the supervisor's
+``run.peak_rss_mb``: the peak of the children's summed resident sets at one sample (not the
+sum of their separate peaks) and without the supervisor itself, which this script samples
+from outside (``supervisor_mb_*``: the ``rtmba run`` process's own peak).
+
+Prints one JSON object:
+
+    python benchmarks/footprint.py                      # 6,000 and 50,000 steps
+    python benchmarks/footprint.py --steps 2000,10000   # shorter
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.common import REPO, child_env, metrics  # noqa: E402
+
+MB = 2**20
+
+
+class PeakSampler:
+    """Samples one process's resident set every ``period_s`` on a thread; keeps the peak."""
+
+    def __init__(self, pid: int, period_s: float = 0.5) -> None:
+        self.peak = 0
+        self._proc = psutil.Process(pid)
+        self._period_s = period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.peak = max(self.peak, self._proc.memory_info().rss)
+            except psutil.Error:  # the process is gone
+                return
+            self._stop.wait(self._period_s)
+
+    def stop(self) -> int:
+        self._stop.set()
+        self._thread.join()
+        return self.peak
+
+
+def run_command(steps: int, args: argparse.Namespace, run_dir: Path) -> list[str]:
+    return ["rtmba", "run", "--env", "taxi", "--agent", "texplore", "--steps", str(steps),
+            "--rate", str(args.rate), "--seed", str(args.seed), "--quiet",
+            "--run-dir", str(run_dir), *args.extra]
+
+
+def one_run(steps: int, args: argparse.Namespace, root: Path) -> dict[str, Any]:
+    run_dir = root / f"steps-{steps}"
+    command = run_command(steps, args, run_dir)
+    log = root / f"steps-{steps}.log"
+    started = time.monotonic()
+    with log.open("wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "rtmba", *command[1:]], stdout=out,
+                                stderr=subprocess.STDOUT, env=child_env(), cwd=REPO,
+                                start_new_session=True)
+        sampler = PeakSampler(proc.pid)
+        try:
+            code = proc.wait(timeout=args.timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            code = proc.wait()
+        supervisor_peak = sampler.stop()
+    out_: dict[str, Any] = {"command": " ".join(command), "exit_code": code,
+                            "wall_s": round(time.monotonic() - started, 1),
+                            "supervisor_mb": round(supervisor_peak / MB, 1)}
+    try:
+        run = metrics(run_dir).get("run", {})
+    except (OSError, ValueError):
+        return out_ | {"error": f"no metrics.json; see {log}"}
+    return out_ | {"steps": run.get("steps"), "total_mb": run.get("peak_rss_mb"),
+                   "by_process_mb": run.get("peak_rss_mb_by_service", {})}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", default="6000,50000",
+                   help="two step counts, comma-separated: the short and the long run")
+    p.add_argument("--rate", type=float, default=100.0, help="actor rate, Hz (real time)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=1800, help="seconds per run")
+    p.add_argument("--out", help="run directories here (default: a temporary one)")
+    p.add_argument("extra", nargs="*", help="more `rtmba run` flags, after --")
+    args = p.parse_args()
+    counts = [int(s) for s in args.steps.split(",")]
+    if len(counts) != 2 or counts[0] >= counts[1] or counts[0] <= 0:
+        p.error(f"--steps wants two increasing positive counts like 6000,50000, "
+                f"not {args.steps!r}")
+    root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="footprint-"))
+    root.mkdir(parents=True, exist_ok=True)
+    short, long_ = counts
+    result: dict[str, Any] = {
+        "what": "peak resident MB of every process of a TEXPLORE Taxi run (rtmba run)",
+        "cpus": os.cpu_count(), "load_avg_1m": round(os.getloadavg()[0], 2),
+        "totals_include_supervisor": False,
+    }
+    runs = {n: one_run(n, args, root) for n in counts}
+    names = sorted(set(runs[short].get("by_process_mb", {})) |
+                   set(runs[long_].get("by_process_mb", {})))
+    result["by_process_mb"] = {
+        name: {f"at_{n}": runs[n].get("by_process_mb", {}).get(name) for n in counts}
+        for name in names}
+    for n in counts:
+        result[f"total_mb_{n}"] = runs[n].get("total_mb")
+        result[f"supervisor_mb_{n}"] = runs[n]["supervisor_mb"]
+    if runs[short].get("total_mb") and runs[long_].get("total_mb"):
+        result["growth_pct"] = round(
+            100 * (runs[long_]["total_mb"] / runs[short]["total_mb"] - 1), 1)
+    result["runs"] = {str(n): runs[n] for n in counts}
+    result["load_avg_1m_after"] = round(os.getloadavg()[0], 2)
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
