@@ -219,7 +219,9 @@ class ActorConfig(Section):
     epsilon: float = Field(default=0.1, ge=0.0, le=1.0,
                            description="epsilon-greedy: chance of a uniform action")
     tau: float = Field(default=0.2, gt=0.0, le=1e6, description="Boltzmann temperature")
-    log_memory: int = Field(default=100_000, ge=100, description="experiences kept in memory")
+    log_memory: int = Field(default=10_000, ge=100,
+                            description="newest experiences kept in memory (encoded); older "
+                            "ones are read back from the log file")
     seed: int = Field(default=0, description="tie-breaks, exploration, fallbacks")
     spin_us: float = Field(default=200.0, ge=0, le=10_000,
                            description="longest final busy-wait before a deadline")

@@ -1,7 +1,8 @@
 """An append-only log of experience records, by seq: the actor's log of every experience it
 published, and the learner's checkpoint of every experience it learned.
 
-Recent records stay in memory (bounded); all of them are appended to a file under the run
+Recent records stay in memory (bounded, and encoded: a decoded record is a dict of lists,
+about five times its msgpack bytes); all of them are appended to a file under the run
 directory (length-prefixed msgpack records), so range queries reach back to the start of
 the run and a restarted service continues its numbering. Reports read finished runs'
 logs with :func:`read_log`.
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import struct
 import threading
+from array import array
 from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
@@ -48,8 +50,8 @@ def read_log(path: Path) -> list[dict[str, Any]]:
 class ExperienceLog:
     def __init__(self, path: Path | None, memory: int = 100_000) -> None:
         self.path = path
-        self._memory: deque[dict[str, Any]] = deque(maxlen=memory)
-        self._offsets: list[int] = []  # file offset of seq i
+        self._memory: deque[bytes] = deque(maxlen=memory)  # encoded records
+        self._offsets = array("q")  # file offset of seq i (8 bytes each, not an int object)
         self._lock = threading.Lock()
         self._fh = None
         self._count = 0
@@ -68,9 +70,9 @@ class ExperienceLog:
             return
         data = self.path.read_bytes()
         pos = 0
-        for start, end, record in _records(data):
+        for start, end, _ in _records(data):
             self._offsets.append(start)
-            self._memory.append(record)
+            self._memory.append(data[start + _LEN.size:end])
             pos = end
         self._count = len(self._offsets)
         if pos != len(data):
@@ -79,14 +81,14 @@ class ExperienceLog:
 
     def append(self, record: dict[str, Any]) -> None:
         """``record['seq']`` must be :attr:`next_seq`."""
+        body = encode(record)
         with self._lock:
             if self._fh is not None:
-                body = encode(record)
                 self._offsets.append(self._fh.tell())
                 self._fh.write(_LEN.pack(len(body)) + body)
                 self._fh.flush()
             self._count += 1
-            self._memory.append(record)
+            self._memory.append(body)
 
     def range(self, first: int, last: int, limit: int = 10_000) -> list[dict[str, Any]]:
         """Experiences first..last inclusive (at most ``limit``)."""
@@ -97,7 +99,8 @@ class ExperienceLog:
                 return []
             oldest_in_memory = total - len(self._memory)
             if first >= oldest_in_memory:
-                return [self._memory[i - oldest_in_memory] for i in range(first, last + 1)]
+                return [decode(self._memory[i - oldest_in_memory])
+                        for i in range(first, last + 1)]
             if self.path is None:
                 return []
             if self._fh is not None:

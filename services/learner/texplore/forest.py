@@ -6,6 +6,8 @@ joins it (the forest's "outcomes closer than 1e-4 x range merge").
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 from services.learner.texplore.c45 import C45Tree
@@ -39,8 +41,9 @@ class Forest:
                       for _ in range(n_trees)]
         self.class_values: list[float] = []
         self._y = np.zeros(64, dtype=np.int64)  # class id per experience row
-        # membership[t] lists the rows tree t received (kept for checkpoints).
-        self.membership: list[list[int]] = [[] for _ in range(n_trees)]
+        # membership[t] lists the rows tree t received (kept for checkpoints), 8 bytes a
+        # row: a list of ints held each row in a 28-byte int object besides its slot.
+        self.membership: list[array[int]] = [array("q") for _ in range(n_trees)]
 
     @property
     def y(self) -> np.ndarray:
@@ -81,7 +84,7 @@ class Forest:
         """Batch-build every tree from stored outputs and bag memberships (checkpoint load)."""
         for i, v in enumerate(values):
             self._set_y(i, self.class_of(float(v)))
-        self.membership = [list(m) for m in membership]
+        self.membership = [array("q", m) for m in membership]
         for tree, rows in zip(self.trees, self.membership, strict=True):
             tree.fit(np.asarray(rows, dtype=np.int64), x, self._y)
 

@@ -37,11 +37,13 @@ landmark 3 seen yet), the relation's reading is the one that generalises.
 from __future__ import annotations
 
 import json
+from array import array
 from typing import Any
 
 import numpy as np
 
 from services.learner.texplore.c45 import C45Tree, shrunk_leaf_distributions
+from services.learner.texplore.experience_columns import ExperienceColumns
 from services.learner.texplore.forest import Forest
 from services.learner.texplore.m5_forest import M5Forest
 from shared.description import EnvSpec
@@ -65,7 +67,7 @@ class M5Output:
         self.forest = M5Forest(n_trees=n_trees, bag_prob=bag_prob, skip_prob=skip_prob,
                                seed=seed, smooth_k=smooth_k)
         self.range = max(float(value_range), 1e-9)
-        self.membership: list[list[int]] = [[] for _ in range(n_trees)]
+        self.membership: list[array[int]] = [array("q") for _ in range(n_trees)]
 
     @property
     def rng(self) -> np.random.Generator:
@@ -83,7 +85,7 @@ class M5Output:
         self.forest.num_experiences += 1
 
     def refit(self, x: np.ndarray, values: np.ndarray, membership: list[list[int]]) -> None:
-        self.membership = [list(m) for m in membership]
+        self.membership = [array("q", m) for m in membership]
         for tree, rows in zip(self.forest.trees, self.membership, strict=True):
             if rows:
                 r = np.asarray(rows, dtype=np.int64)
@@ -193,7 +195,7 @@ class TexploreModel:
         ]
         self._n = 0
         self._x = np.zeros((256, self.n_inputs))
-        self._raw: dict[str, list[Any]] = {k: [] for k in ("s", "a", "r", "s2", "terminal", "h")}
+        self._raw = ExperienceColumns(self.dim, self.history)
         self._recent: list[int] = []  # the last actions taken, most recent first
         # per action: state bytes -> [state, times the action was taken there]
         self._visits: list[dict[bytes, list[Any]]] = [{} for _ in range(self.num_actions)]
@@ -264,9 +266,7 @@ class TexploreModel:
         for o, value in enumerate(self._outputs(s, float(t.r), s2, bool(t.terminal))):
             if value is not None and (self.owned is None or o in self.owned):
                 self.forests[o].add(i, value, x)
-        for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
-                        (s, a, float(t.r), s2, bool(t.terminal), h), strict=True):
-            self._raw[k].append(v)
+        self._raw.append(s, a, float(t.r), s2, bool(t.terminal), h)
         self._count_visit(a, s, float(t.r), bool(t.terminal))
         if self.history:
             ended = t.terminal or t.truncated  # the next episode starts with no history
@@ -486,7 +486,7 @@ class TexploreModel:
         member = np.zeros((n, len(self.forests), self.n_trees), dtype=np.bool_)
         for o, forest in enumerate(self.forests):
             for t, rows in enumerate(forest.membership):
-                member[rows, o, t] = True
+                member[np.asarray(rows, dtype=np.int64), o, t] = True
         rng_states = [f.rng.bit_generator.state for f in self.forests]
         raw = self._raw
         return {
@@ -532,10 +532,7 @@ class TexploreModel:
         self._x = np.zeros((max(256, n), self.n_inputs))
         for i in range(n):
             self._x[i] = self.encode(s[i], int(a[i]), h[i])
-            for k, v in zip(("s", "a", "r", "s2", "terminal", "h"),
-                            (s[i], int(a[i]), float(r[i]), s2[i], bool(term[i]), h[i]),
-                            strict=True):
-                self._raw[k].append(v)
+            self._raw.append(s[i], int(a[i]), float(r[i]), s2[i], bool(term[i]), h[i])
             self._count_visit(int(a[i]), s[i].copy(), float(r[i]), bool(term[i]))
         self._n = n
         # Targets in arrival order, so joint outcomes get their rows back in the same order.
