@@ -6,7 +6,8 @@ after every actor has begun, and samples the services' metrics files once a seco
 experiences the actors have sent, the ones the learner has learned, and their difference,
 the learner's backlog. The learner holds N actors when its backlog at the end of the window
 is no more than ``--slack-s`` seconds of the fleet's experience and has not grown over the
-window's second half by more than that either. Prints one JSON object:
+window's second half by more than that either; ``--bisect K`` tries up to K sizes between
+the largest that held and the smallest that did not. Prints one JSON object:
 
     {"max_actors_held": N, "by_actors": {"4": {"absorbed_per_s", "offered_per_s",
      "backlog_end", "backlog_growth", "held", "deadline_misses", "ticks", ...}, ...}, ...}
@@ -68,6 +69,7 @@ def measure(n: int, args: argparse.Namespace, root: Path) -> dict[str, Any]:
     learners = instance_ids("learner0", args.learner_shards)
     cmd = [sys.executable, "-m", "rtmba", "run", "--env", args.env, "--agent", args.agent,
            "--actors", str(n), "--rate", str(args.rate), "--seed", "1", "--quiet",
+           "--episodes", "1000000",  # the window ends the run, not an episode count
            "--learner-shards", str(args.learner_shards), "--run-dir", str(run_dir)]
     log = (root / f"actors-{n}.log").open("wb")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env(),
@@ -140,6 +142,8 @@ def main() -> int:
                    help="backlog allowed, in seconds of the fleet's experience")
     p.add_argument("--learner-shards", type=int, default=1,
                    help="learner processes sharing the model's outputs (rtmba run's)")
+    p.add_argument("--bisect", type=int, default=0, metavar="K",
+                   help="up to K more sizes between the largest held and the smallest not")
     p.add_argument("--keep", action="store_true", help="keep the run directories")
     args = p.parse_args()
     try:
@@ -152,6 +156,16 @@ def main() -> int:
     results = {}
     try:
         for n in sizes:
+            results[str(n)] = measure(n, args, root)
+            print(json.dumps(results[str(n)]), file=sys.stderr, flush=True)
+        for _ in range(args.bisect):
+            held_sizes = [m for m in sizes if results[str(m)].get("held")]
+            low = max(held_sizes, default=0)
+            failed = [m for m in sizes if m > low and not results[str(m)].get("held")]
+            if not failed or min(failed) - low <= 1:
+                break
+            n = (low + min(failed)) // 2
+            sizes = sorted({*sizes, n})
             results[str(n)] = measure(n, args, root)
             print(json.dumps(results[str(n)]), file=sys.stderr, flush=True)
     finally:

@@ -11,7 +11,9 @@ rollout-weighted). Two ways to spend the planners:
 - ``each``: K rollouts each: P times the search in the same wall time.
 
 For each P it reports the rollouts per second over the roots (wall time from the first
-worker's start to the last one's answer, so the cost of parallelism is counted) and the
+worker's start to the last one's answer, so the cost of parallelism is counted), the CPUs
+the planners had on average (their CPU time over the wall time: on a machine busy with
+other work, fewer than P), and the
 action quality: how often the merged greedy action is among the best actions of one long
 search (``--reference-factor`` x K rollouts, another seed) from the same root on the same
 model. One JSON object:
@@ -86,9 +88,9 @@ def _worker(conn: Connection, env_name: str, model: dict[str, Any]) -> None:
         elif cmd[0] == "plan":
             root = cmd[1]
             assert core is not None
-            started = time.perf_counter()
+            cpu = time.process_time()
             rows = core.step(root, True, True, 1.0)
-            conn.send((rows.q[0], rows.rollouts, time.perf_counter() - started))
+            conn.send((rows.q[0], rows.rollouts, time.process_time() - cpu))
 
 
 class Planners:
@@ -105,7 +107,9 @@ class Planners:
             self.procs.append(proc)
 
     def search(self, root: np.ndarray, seeds: list[int], budget: int
-               ) -> tuple[list[tuple[np.ndarray, int]], float]:
+               ) -> tuple[list[tuple[np.ndarray, int]], float, float]:
+        """Each planner's (values, rollouts), the wall time of the search, and the CPU
+        time the planners got in it, together."""
         for conn, seed in zip(self.conns, seeds, strict=True):
             conn.send(("prepare", seed, budget))
         for conn in self.conns:
@@ -114,7 +118,8 @@ class Planners:
         for conn in self.conns:
             conn.send(("plan", root))
         answers = [conn.recv() for conn in self.conns]
-        return [(q, n) for q, n, _ in answers], time.perf_counter() - started
+        return ([(q, n) for q, n, _ in answers], time.perf_counter() - started,
+                sum(c for _, _, c in answers))
 
     def close(self) -> None:
         for conn in self.conns:
@@ -154,7 +159,7 @@ def main() -> int:
     reference_planner = Planners(1, args.env, model)
     best: list[set[int]] = []
     for i, root in enumerate(roots):
-        (parts, _) = reference_planner.search(root, [100_000 + i],
+        (parts, _, _) = reference_planner.search(root, [100_000 + i],
                                               args.rollouts * args.reference_factor)
         q = parts[0][0]
         best.append({int(a) for a in np.flatnonzero(q >= q.max() - 1e-9)})
@@ -168,17 +173,20 @@ def main() -> int:
             if mode == "each" and size == 1:
                 result[mode] = result["split"]
                 continue
-            wall, rollouts, agree = 0.0, 0, 0
+            wall, cpu, rollouts, agree = 0.0, 0.0, 0, 0
             for i, root in enumerate(roots):
                 seeds = [args.seed * 1000 + i * 16 + j for j in range(size)]
-                parts, took = planners.search(root, seeds, budget)
+                parts, took, used = planners.search(root, seeds, budget)
                 wall += took
+                cpu += used
                 rollouts += sum(n for _, n in parts)
                 agree += merged_action(root, parts, i) in best[i]
             result[mode] = {"rollouts_per_planner": budget, "rollouts": rollouts,
                             "wall_s": round(wall, 3),
                             "rollouts_per_s": round(rollouts / wall, 1),
                             "decision_ms": round(1e3 * wall / len(roots), 2),
+                            # CPUs the planners had on average: all P would be P.
+                            "cpus_used": round(cpu / wall, 2),
                             "agreement": round(agree / len(roots), 3)}
         planners.close()
         out[str(size)] = result
