@@ -5,17 +5,17 @@ Two runs of the product's own command, one per step count (default 6,000 and 50,
     rtmba run --env taxi --agent texplore --steps N --rate 100 --seed 1 --quiet
 
 Real time at ``--rate`` Hz (the actor acts at that rate on whatever plan the planner has),
-so that 50,000 steps take minutes instead of hours: memory, not reward, is measured here,
-and the learner still learns TEXPLORE's full model from every one of the N experiences
-(the growth with experiences is the point). The planner is the env's default for TEXPLORE
-(value iteration over Taxi's 500 states).
+so that 50,000 steps take minutes instead of hours: memory, not reward, is measured here.
+The learner is TEXPLORE's, its full model, and the planner the env's default for TEXPLORE
+(value iteration over Taxi's 500 states). At 100 Hz the learner falls behind the actor
+(on this 2-core machine it learns some 10,000 of 50,000 experiences) and catches up by
+batches and gap queries: each run reports ``learned``, and ``benchmarks/learner_memory.py``
+measures the learner's growth per experience on its own.
 
-A short warm-up run goes first, so that both measured runs find numba's compiled kernels
-in its on-disk cache, as every run but the first after a code change does (compiling them
-costs the learner and the planner over 100 MB more at their peak: ``warmup`` shows it when
-the cache was cold). Each run reports how many experiences the learner learned
-(``learned``): at a high rate the learner falls behind the actor and learns a batch at a
-time, and the run may end before it has caught up.
+A warm-up run goes first (as long as the short one), so that both measured runs find
+numba's compiled kernels in its on-disk cache, as every run but the first after a code
+change does (compiling them costs the learner and the planner over 100 MB more at their
+peak: ``warmup`` shows it when the cache was cold).
 
 The per-process peaks are the supervisor's own (``run.peak_rss_mb_by_service`` in the run's
 metrics.json: each child's resident set sampled every second), read generically, so a fleet's
@@ -100,10 +100,11 @@ def run_command(steps: int, args: argparse.Namespace, run_dir: Path) -> list[str
             "--run-dir", str(run_dir), *args.extra]
 
 
-def one_run(steps: int, args: argparse.Namespace, root: Path) -> dict[str, Any]:
-    run_dir = root / f"steps-{steps}"
+def one_run(steps: int, args: argparse.Namespace, root: Path, name: str = "steps"
+            ) -> dict[str, Any]:
+    run_dir = root / f"{name}-{steps}"
     command = run_command(steps, args, run_dir)
-    log = root / f"steps-{steps}.log"
+    log = root / f"{name}-{steps}.log"
     started = time.monotonic()
     with log.open("wb") as out:
         proc = subprocess.Popen([sys.executable, "-m", "rtmba", *command[1:]], stdout=out,
@@ -169,8 +170,10 @@ def main() -> None:
     p.add_argument("--rate", type=float, default=100.0, help="actor rate, Hz (real time)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--timeout", type=float, default=1800, help="seconds per run")
-    p.add_argument("--warmup-steps", type=int, default=1000,
-                   help="steps of the unmeasured first run (0: none)")
+    p.add_argument("--warmup-steps", type=int, default=None,
+                   help="steps of the unmeasured first run (default: the short run's; 0: "
+                   "none). Shorter may not reach every kernel: the learner falls behind "
+                   "while it compiles and the planner's are first run once it has a model")
     p.add_argument("--out", help="run directories here (default: a temporary one)")
     p.add_argument("--plot", metavar="PNG", help="also draw the per-process peaks here")
     p.add_argument("--from-json", metavar="FILE",
@@ -198,8 +201,9 @@ def main() -> None:
         "cpus": os.cpu_count(), "load_avg_1m": round(os.getloadavg()[0], 2),
         "totals_include_supervisor": False,
     }
-    if args.warmup_steps > 0:
-        result["warmup"] = one_run(args.warmup_steps, args, root)
+    warmup = short if args.warmup_steps is None else args.warmup_steps
+    if warmup > 0:
+        result["warmup"] = one_run(warmup, args, root, "warmup")
     runs = {n: one_run(n, args, root) for n in counts}
     names = sorted(set(runs[short].get("by_process_mb", {})) |
                    set(runs[long_].get("by_process_mb", {})))

@@ -19,6 +19,11 @@ from shared.messages import Experience, ExperienceBatch, Observation, Policy
 from shared.service import ServiceRuntime, fetch_description
 from shared.validation import observation_check, policy_check
 
+# Experiences in one reply to a range query (a learner's gap): it asks again for the rest.
+# A learner far behind asked for its whole backlog, tens of MB decoded at once in the
+# actor and again in the learner.
+RANGE_REPLY_LIMIT = 2_000
+
 
 def _remember(path: Path, obs: Observation) -> None:
     tmp = path.with_suffix(".tmp")
@@ -93,7 +98,7 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
         def answer_range(params: dict[str, str]) -> list[ExperienceBatch]:
             first = int(params.get("from", "0"))
             last = int(params.get("to", str(log.next_seq - 1)))
-            records = log.range(first, last)
+            records = log.range(first, last, limit=RANGE_REPLY_LIMIT)
             return [ExperienceBatch(run=run, source=cfg.id, experiences=[
                 Experience(run=run, actor_id=cfg.id, env_id=cfg.env_id, **r) for r in records])]
 
