@@ -40,26 +40,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import metrics, rtmba_run  # noqa: E402
 from services.agents import make_learner  # noqa: E402
+from services.env.random_play import random_transitions  # noqa: E402
 from services.env.registry import make_env  # noqa: E402
 from shared.codec import encode  # noqa: E402
 from shared.config import LearnerConfig  # noqa: E402
 from shared.messages import ModelSnapshot  # noqa: E402
 from shared.transition import Transition  # noqa: E402
-
-
-def random_transitions(n: int, seed: int) -> list[Transition]:
-    """``n`` Light World transitions of a uniformly random policy."""
-    env = make_env("lightworld", {}, seed)
-    rng = np.random.default_rng(seed)
-    s, _ = env.reset(seed=seed)
-    out = []
-    for _ in range(n):
-        a = int(rng.integers(env.spec.num_actions))
-        s2, r, terminal, truncated, _ = env.step(a)
-        out.append(Transition(np.asarray(s, float), a, float(r), np.asarray(s2, float),
-                              bool(terminal), bool(truncated)))
-        s = env.reset()[0] if terminal or truncated else s2
-    return out
 
 
 def offline(shards: int, data: list[Transition], updates: int) -> dict[str, Any]:
@@ -187,7 +173,7 @@ def main() -> None:
         plot(json.loads(Path(args.from_json).read_text()), Path(args.plot))
         return
     counts = [int(s) for s in args.shards.split(",")]
-    data = random_transitions(args.experiences + args.updates, seed=0)
+    _, data = random_transitions("lightworld", args.experiences + args.updates, seed=0)
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="sharded-learner-"))
     root.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {

@@ -11,7 +11,7 @@ import pytest
 from deploy.run_config import checked
 from deploy.supervisor import Supervisor
 from services.agents import make_learner
-from services.env.registry import make_env
+from services.env.random_play import random_transitions
 from services.learner.shards import shard_outputs
 from shared.config import Config, ConfigError, LearnerConfig, build
 from shared.description import EnvSpec
@@ -19,21 +19,6 @@ from shared.forest import inference
 from shared.forest.combine import combine_parts
 from shared.forest.format import ForestSnapshot
 from shared.transition import Transition
-
-
-def experiences(env_name: str, n: int, seed: int = 0) -> tuple[EnvSpec, list[Transition]]:
-    """``n`` steps of uniformly random actions, episodes restarted as they end."""
-    env = make_env(env_name, {}, seed)
-    rng = np.random.default_rng(seed)
-    s, _ = env.reset(seed=seed)
-    out = []
-    for _ in range(n):
-        a = int(rng.integers(env.spec.num_actions))
-        s2, r, terminal, truncated, _ = env.step(a)
-        out.append(Transition(np.asarray(s, float), a, float(r), np.asarray(s2, float),
-                              bool(terminal), bool(truncated)))
-        s = env.reset()[0] if terminal or truncated else s2
-    return env.spec, out
 
 
 def learner(spec: EnvSpec, shard: int = 0, shards: int = 1, **options: object) -> object:
@@ -76,7 +61,7 @@ def assert_same_snapshot(a: dict, b: dict) -> None:
 
 @pytest.fixture(scope="module")
 def lightworld() -> tuple[EnvSpec, list[Transition]]:
-    return experiences("lightworld", 500)
+    return random_transitions("lightworld", 500)
 
 
 @pytest.fixture(scope="module")
@@ -126,11 +111,11 @@ def test_light_world_joint_effects_shard_the_trained_outputs(lightworld) -> None
 
 
 def test_m5_and_relations_outputs_combine() -> None:
-    spec, data = experiences("mountaincar", 200)  # continuous: M5 forests
+    spec, data = random_transitions("mountaincar", 200)  # continuous: M5 forests
     whole, parts = trained(spec, data, 2)
     assert ForestSnapshot.from_dict(whole).output_kind[0] == 1
     assert_same_snapshot(combine_parts(parts), whole)
-    spec, data = experiences("taxi", 200)  # relations as inputs
+    spec, data = random_transitions("taxi", 200)  # relations as inputs
     whole, parts = trained(spec, data, 3)
     assert whole["relations"] > 0
     assert_same_snapshot(combine_parts(parts), whole)
