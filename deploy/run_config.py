@@ -130,7 +130,7 @@ def run_from_args(args: argparse.Namespace) -> int:
               or _settings(getattr(args, "set", []) or []).get("planner", {}).get("algorithm")
               or (base.planner.algorithm if "algorithm" in base.planner.model_fields_set
                   else None))
-    config = checked(config, chosen)
+    config, why = checked(config, chosen)
     run_dir.mkdir(parents=True, exist_ok=True)
     per_action = ("one update" if entry.planner is None
                   else "one solve" if config.planner.algorithm == "value_iteration"
@@ -141,9 +141,8 @@ def run_from_args(args: argparse.Namespace) -> int:
               else f"{config.env.episodes} episodes")
     where = "in one process" if local else "on the bus"
     own = entry.planner.name if entry.planner is not None else None
-    planned = (f" (planner {config.planner.algorithm}, chosen from the env's description)"
-               if own is not None and chosen is None and config.planner.algorithm != own
-               else "")
+    planned = (f" (planner {config.planner.algorithm}, chosen from the env's description: "
+               f"{why})" if own is not None and chosen is None and why else "")
     print(f"rtmba: {agent_name}{planned} on {env_name}, {length}, {budget}, {where}; results "
           f"in {run_dir}", flush=True)
     if local:
@@ -153,9 +152,10 @@ def run_from_args(args: argparse.Namespace) -> int:
     return supervisor.run()
 
 
-def checked(config: Config, planner_chosen: str | None) -> Config:
+def checked(config: Config, planner_chosen: str | None) -> tuple[Config, str]:
     """``config`` with the env built once to check it, the seeds file read, and the agent's
-    options resolved against the env and written in full; ConfigError says what to fix."""
+    options resolved against the env and written in full, and why the env's description
+    chose its planner ("" when it did not); ConfigError says what to fix."""
     env = make_env(config.env.name, config.env.options, config.env.seed)
     try:
         if config.env.seeds_file:
@@ -185,7 +185,7 @@ def checked(config: Config, planner_chosen: str | None) -> Config:
     if resolved.planner is not None:
         data["planner"]["algorithm"] = resolved.planner
     _apply_real_action_rule(data["actor"], resolved.planner_options)
-    return build(data, "rtmba run")
+    return build(data, "rtmba run"), resolved.planner_why
 
 
 def _apply_real_action_rule(actor: dict[str, Any], planner_options: Any) -> None:

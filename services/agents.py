@@ -280,6 +280,9 @@ def resolve(config: Config, spec: EnvSpec, planner_chosen: str | None = None) ->
     presets: Mapping[str, Any] = {}
     if choice is not None:
         planner, presets = choice.planner, choice.presets
+        if choice.learner_presets:  # the user's learner options still win
+            lopts = learner_options(entry, {**choice.learner_presets,
+                                            **config.learner.options})
     popts = None
     if planner is not None:
         part = planner_class(planner)

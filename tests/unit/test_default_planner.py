@@ -42,11 +42,38 @@ def test_small_discrete_envs_get_value_iteration_with_explicit_exploration(
     assert "discrete states" in resolved.planner_why
 
 
-@pytest.mark.parametrize("env", ["fuelworld", "mountaincar", "carvel", "lightworld"])
+@pytest.mark.parametrize("env", ["fuelworld", "mountaincar", "carvel"])
 def test_large_or_continuous_envs_keep_uct(tmp_path: Path, env: str) -> None:
     resolved = resolve(_config(tmp_path), make_env(env, None, 0).spec)
     assert resolved.planner == "uct"
     assert resolved.planner_why == ""
+
+
+def test_a_large_discrete_env_without_step_costs_explores_with_vanir_on_a_joint_model(
+        tmp_path: Path) -> None:
+    resolved = resolve(_config(tmp_path), make_env("lightworld", None, 0).spec)
+    assert resolved.planner == "uct"
+    assert resolved.planner_options.exploration == "vanir"
+    assert (resolved.planner_options.variance, resolved.planner_options.novelty) == (1.0, 3.0)
+    assert resolved.learner_options.joint is True
+    assert "no negative reward" in resolved.planner_why
+    # The same space with a step cost keeps greedy UCT on the factored model.
+    wide = [FeatureSpec(name=f"f{i}", min=0, max=9) for i in range(5)]
+    costly = resolve(_config(tmp_path), _spec(*wide))
+    assert costly.planner_options.exploration == "greedy"
+    assert costly.learner_options.joint is False
+    free = resolve(_config(tmp_path), EnvSpec(name="t", num_actions=2, features=tuple(wide),
+                                              reward_min=0, reward_max=1))
+    assert free.planner_options.exploration == "vanir" and free.learner_options.joint
+
+
+def test_the_users_learner_options_win_over_the_chosen_ones(tmp_path: Path) -> None:
+    spec = make_env("lightworld", None, 0).spec
+    factored = resolve(_config(tmp_path, "options = { joint = false }\n"), spec)
+    assert factored.learner_options.joint is False
+    assert factored.planner_options.exploration == "vanir"
+    greedy = resolve(_config(tmp_path, "[planner.options]\nexploration = 'greedy'\n"), spec)
+    assert greedy.learner_options.joint is False and greedy.planner_why == ""
 
 
 def test_a_planner_option_or_a_named_planner_or_a_history_keeps_the_agents_own(
