@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import re
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -161,6 +162,11 @@ def checked(config: Config, planner_chosen: str | None) -> tuple[Config, str]:
         if config.env.seeds_file:
             read_seeds(config.env.seeds_file, env.spec)
         resolved = resolve(config, env.spec, planner_chosen)
+        viewed = _with_view(config, resolved.env_presets)
+        if viewed is not config:  # the description chose how the agent sees the state
+            config = viewed
+            _close(env)
+            env = make_env(config.env.name, config.env.options, config.env.seed)
         # Built once here, so a part that refuses this env says so before any process.
         make_learner(env.spec, config.learner.model_copy(
             update={"options": resolved.tables()[0]}))
@@ -175,9 +181,7 @@ def checked(config: Config, planner_chosen: str | None) -> tuple[Config, str]:
     except (OptionError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
     finally:
-        close = getattr(env, "close", None)
-        if callable(close):
-            close()
+        _close(env)
     learner_table, planner_table = resolved.tables()
     data = config.model_dump(exclude_none=True)
     data["learner"]["options"] = learner_table
@@ -186,6 +190,22 @@ def checked(config: Config, planner_chosen: str | None) -> tuple[Config, str]:
         data["planner"]["algorithm"] = resolved.planner
     _apply_real_action_rule(data["actor"], resolved.planner_options)
     return build(data, "rtmba run"), resolved.planner_why
+
+
+def _with_view(config: Config, presets: Mapping[str, str]) -> Config:
+    """``config`` with the env options the description's choice needs, unless the user set
+    any of them (then the user's view of the state stands, whole)."""
+    options = dict(config.env.options or {})
+    if not presets or any(key in options for key in presets):
+        return config
+    env = config.env.model_copy(update={"options": {**presets, **options}})
+    return config.model_copy(update={"env": env})
+
+
+def _close(env: Any) -> None:
+    close = getattr(env, "close", None)
+    if callable(close):
+        close()
 
 
 def _apply_real_action_rule(actor: dict[str, Any], planner_options: Any) -> None:

@@ -259,6 +259,8 @@ class ResolvedAgent:
     planner_options: Any | None
     # Why the planner is not the agent's own, when the env's description chose it.
     planner_why: str = ""
+    # Env options the description's choice needs (the user's own win).
+    env_presets: Mapping[str, str] = field(default_factory=dict)
 
     def tables(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """learner.options and planner.options as written to a run's config.toml."""
@@ -288,7 +290,8 @@ def resolve(config: Config, spec: EnvSpec, planner_chosen: str | None = None) ->
         part = planner_class(planner)
         popts = planner_options(part, entry, {**presets, **config.planner.options})
         _check_pair(entry, part, lopts, popts, spec)
-    return ResolvedAgent(entry, planner, lopts, popts, choice.why if choice else "")
+    return ResolvedAgent(entry, planner, lopts, popts, choice.why if choice else "",
+                         choice.env_presets if choice else {})
 
 
 def by_env(entry: Agent, spec: EnvSpec, lopts: Any, planner_chosen: str | None,

@@ -132,7 +132,9 @@ REFUSED = [
     ("texplore", "taxi", '[planner]\nalgorithm = "value_iteration"\n\n[planner.options]\n'
      'rollouts = 5\n', "unknown option for value_iteration"),
     ("rmax", "taxi", '[planner.options]\nexploration = "ee"\n', "R-Max"),
-    ("texplore", "mountaincar", '[learner.options]\njoint = true\n', "bins=N"),
+    # A named planner: the real state, not the bins a default run would see it through.
+    ("texplore", "mountaincar", '[planner]\nalgorithm = "uct"\n\n[learner.options]\n'
+     'joint = true\n', "bins=N"),
     ("texplore", "taxi", '[learner.options]\nleaf_shrink = -1\n', "leaf_shrink"),
 ]
 

@@ -7,12 +7,13 @@ from pathlib import Path
 
 import pytest
 
+from deploy.run_config import checked
 from services.agents import resolve
 from services.env.registry import make_env
 from services.learner.texplore_agent import TexploreAgent, TexploreOptions
-from services.planner.forest_planner import enumerable_states
+from services.planner.forest_planner import binned_cells, ends_at_goal, enumerable_states
 from shared.config import load
-from shared.description import EnvSpec, FeatureSpec
+from shared.description import EnvSpec, FeatureSpec, RewardModel
 
 
 def _config(tmp_path: Path, text: str = ""):
@@ -42,7 +43,8 @@ def test_small_discrete_envs_get_value_iteration_with_explicit_exploration(
     assert "discrete states" in resolved.planner_why
 
 
-@pytest.mark.parametrize("env", ["fuelworld", "mountaincar", "carvel"])
+@pytest.mark.parametrize("env", ["fuelworld", "carvel", "cartpole", "puddleworld", "pendulum",
+                                 "acrobot", "bicycle"])
 def test_large_or_continuous_envs_keep_uct(tmp_path: Path, env: str) -> None:
     resolved = resolve(_config(tmp_path), make_env(env, None, 0).spec)
     assert resolved.planner == "uct"
@@ -65,6 +67,34 @@ def test_a_large_discrete_env_without_step_costs_explores_with_vanir_on_a_joint_
     free = resolve(_config(tmp_path), EnvSpec(name="t", num_actions=2, features=tuple(wide),
                                               reward_min=0, reward_max=1))
     assert free.planner_options.exploration == "vanir" and free.learner_options.joint
+
+
+def test_a_small_continuous_state_with_a_goal_is_seen_through_bins(tmp_path: Path) -> None:
+    resolved = resolve(_config(tmp_path), make_env("mountaincar", None, 0).spec)
+    assert resolved.planner == "uct"
+    assert resolved.planner_options.exploration == "greedy"
+    assert resolved.learner_options.leaf_shrink == 2.0
+    assert resolved.env_presets == {"bins": "10", "bin_align": "zero"}
+    assert "100 cells" in resolved.planner_why
+
+
+def test_binned_cells_bound_and_real_valued_rewards_keep_the_real_state(tmp_path: Path) -> None:
+    def spec(d: int, reward: str = "where(y[0] >= 1, 0, -1)", terminal: str = "y[0] >= 1",
+             **kw) -> EnvSpec:
+        return EnvSpec(name="t", num_actions=2, reward_min=-1, reward_max=0, **kw,
+                       reward_model=RewardModel(reward=reward, terminal=terminal),
+                       features=tuple(FeatureSpec(name=f"x{i}", min=-1, max=1, discrete=False)
+                                      for i in range(d)))
+    assert binned_cells(spec(3)) == 1_000
+    assert resolve(_config(tmp_path), spec(3)).env_presets
+    assert not resolve(_config(tmp_path), spec(4)).env_presets
+    assert not resolve(_config(tmp_path), spec(2, reward_continuous=True)).env_presets
+    # An end that is a failure (the worst reward) is no goal; nor is a model never ending.
+    falls = spec(2, reward="where(abs(y[0]) > 0.5, -1, 0)", terminal="abs(y[0]) > 0.5")
+    assert ends_at_goal(spec(2)) and not ends_at_goal(falls)
+    assert not resolve(_config(tmp_path), falls).env_presets
+    assert not ends_at_goal(spec(2, terminal="0"))
+    assert binned_cells(_spec(FeatureSpec(name="x", min=0, max=4))) is None
 
 
 def test_the_users_learner_options_win_over_the_chosen_ones(tmp_path: Path) -> None:
@@ -96,3 +126,16 @@ def test_relations_are_used_when_the_env_declares_objects() -> None:
     assert TexploreAgent(taxi, TexploreOptions()).model.n_relations > 0
     assert TexploreAgent(rooms, TexploreOptions()).model.n_relations == 0
     assert TexploreAgent(taxi, TexploreOptions(relations=False)).model.n_relations == 0
+
+
+def test_a_run_config_sees_the_env_through_the_chosen_bins_unless_the_user_chose(
+        tmp_path: Path) -> None:
+    config, why = checked(_config(tmp_path, "[env]\nname = 'mountaincar'\n"), None)
+    assert config.env.options == {"bins": "10", "bin_align": "zero"}
+    assert config.learner.options["leaf_shrink"] == 2.0 and "cells" in why
+    # The user's own bins stand, whole: no zero alignment is added to them.
+    own, _ = checked(_config(tmp_path, "[env]\nname = 'mountaincar'\n"
+                                       "options = { bins = '6' }\n"), None)
+    assert own.env.options == {"bins": "6"}
+    taxi, why = checked(_config(tmp_path, "[env]\nname = 'taxi'\n"), None)
+    assert taxi.env.options == {} and "discrete states" in why

@@ -145,9 +145,9 @@ def test_shard_counts_are_checked(lightworld) -> None:
         make_learner(spec, LearnerConfig(agent="rmax", shard=0, shards=2))
 
 
-def run_config(agent: str, env: str, shards: int) -> Config:
+def run_config(agent: str, env: str, shards: int, **options: object) -> Config:
     return build({"run": {"agent": agent, "learner_shards": shards},
-                  "env": {"name": env}, "learner": {"agent": agent}})
+                  "env": {"name": env}, "learner": {"agent": agent, "options": options}})
 
 
 def test_rtmba_run_refuses_shards_it_cannot_run_before_any_process() -> None:
@@ -155,8 +155,12 @@ def test_rtmba_run_refuses_shards_it_cannot_run_before_any_process() -> None:
         checked(run_config("rmax", "taxi", 2), None)
     with pytest.raises(ConfigError, match=r"--learner-shards \(run.learner_shards\) 19: 19 "
                                           "learner shards for a model of 18 trained outputs"):
-        checked(run_config("texplore", "lightworld", 19), None)
-    assert checked(run_config("texplore", "lightworld", 18), None).run.learner_shards == 18
+        checked(run_config("texplore", "lightworld", 19, joint=False), None)
+    factored = checked(run_config("texplore", "lightworld", 18, joint=False), None)[0]
+    assert factored.run.learner_shards == 18
+    # Light World's default model learns the state's change jointly: 2 forests to split.
+    with pytest.raises(ConfigError, match="model of 2 trained outputs"):
+        checked(run_config("texplore", "lightworld", 3), None)
 
 
 def test_the_supervisor_starts_one_learner_per_shard(tmp_path: Path) -> None:
