@@ -294,28 +294,26 @@ def _fuelworld() -> Figure:
         ),
         agents=("texplore", *FUEL_OTHERS),
         domains=(fuel,),
-        seeds=3,
+        seeds=5,
         episodes=episodes,
         max_steps=1000,  # the reference's cap; an episode ends at the goal or without fuel
         # The BOSS-like rule predicts with every tree at every rollout step, about 10 times
         # the work of the others' cached predictions: 5 rollouts keep its runs as long.
         rollouts="1,texplore=50,texplore:exploration=optimistic=5",
-        notes=f"{episodes} episodes per run and 3 seeds where the thesis ran 300 episodes "
-              "(`--episodes 300 --seeds 30` for its scale). Measured at load 8-10 (other "
-              "work beside it): TEXPLORE's runs took 2-4.5 minutes for 40 episodes at 50 UCT "
-              "rollouts per action, its exploration rules' 1.5-7 (the BOSS-like rule's 83 s "
-              "at 5 rollouts), BOSS's and Bayesian DP's 6-21 s: about 25 minutes a seed, so "
-              "the default run takes about 75 minutes at that load. TEXPLORE learns at about "
-              "episode 30 (the first 10-episode window averaging -200 or better: 31 and 29 "
-              "on seeds 1 and 2), so the window holds its learning and the episodes just "
-              "after; over 300 episodes the thesis also shows "
-              "what the methods settle to. Budgeted: 50 rollouts per action for TEXPLORE and "
-              "its exploration rules, 5 for the BOSS-like (optimistic) rule, whose rollout "
-              "steps cost about 10 times as much; BOSS and Bayesian DP solve by value "
-              "iteration once per step. The thesis planned in real time. The variance bonus "
-              "runs as VANIR with novelty 0. Learned: the first episode from which "
-              f"{FUEL_WINDOW} episodes average {FUEL_LEARNED:g} or better ({episodes + 1} "
-              "where none does).",
+        notes=f"{episodes} episodes per run and 5 seeds where the thesis ran 300 episodes "
+              "(`--episodes 300 --seeds 30` for its scale). Run time: 77 minutes of one core "
+              "at load 4-6 (TEXPLORE 58-264 s a run at 50 UCT rollouts per action, its "
+              "exploration rules 20-408 s, BOSS's and Bayesian DP's 1-11 s), so about 40 "
+              "minutes with `--jobs 2` on 2 cores. TEXPLORE learns at about episode 29 (the "
+              "first 10-episode window averaging -200 or better: 25-31 on seeds 1-5), so the "
+              "window holds its learning and the episodes just after; over 300 episodes the "
+              "thesis also shows what the methods settle to. Budgeted: 50 rollouts per "
+              "action for TEXPLORE and its exploration rules, 5 for the BOSS-like "
+              "(optimistic) rule, whose rollout steps cost about 10 times as much; BOSS and "
+              "Bayesian DP solve by value iteration once per step. The thesis planned in "
+              "real time. The variance bonus runs as VANIR with novelty 0. Learned: the "
+              f"first episode from which {FUEL_WINDOW} episodes average {FUEL_LEARNED:g} or "
+              f"better ({episodes + 1} where none does).",
     )
 
 
