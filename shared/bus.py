@@ -139,13 +139,8 @@ class Bus:
 
         def handle(sample: zenoh.Sample) -> None:
             skey = str(sample.key_expr)
-            try:
-                msg = parse_message(sample.payload.to_bytes(), msg_type, self.run, check)
-            except Rejected as exc:
-                self.reject(exc.reason, exc.detail, skey)
-                return
-            except Exception as exc:  # noqa: BLE001 - never raise into zenoh
-                self.reject("malformed", repr(exc), skey)
+            msg = self.accept(sample.payload.to_bytes(), skey, msg_type, check)
+            if msg is None:
                 return
             try:
                 handler(msg)
@@ -153,6 +148,34 @@ class Bus:
                 self.metrics.inc("handler_errors")
                 self._ratelog.warning("handler error", f"{type(exc).__name__}: {exc} ({skey})")
                 log.debug("handler error", exc_info=True)
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._handles.append(sub)
+        self._subscribers.append(sub)
+
+    def accept(self, payload: bytes, key: str, msg_type: type[M],
+               check: ContextCheck | None = None) -> M | None:
+        """``payload`` (a sample on ``key``) as a validated message, or None with the
+        rejection counted and logged."""
+        try:
+            return parse_message(payload, msg_type, self.run, check)
+        except Rejected as exc:
+            self.reject(exc.reason, exc.detail, key)
+        except Exception as exc:  # noqa: BLE001 - never raise into zenoh
+            self.reject("malformed", repr(exc), key)
+        return None
+
+    def subscribe_encoded(self, key: str, handler: Callable[[bytes, str], None]) -> None:
+        """``handler(payload, key)`` with every sample's bytes, for a consumer that queues
+        messages and validates each with :meth:`accept` when it takes it: held encoded, a
+        backlog of experiences takes about a seventh of the memory it would decoded."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                handler(sample.payload.to_bytes(), str(sample.key_expr))
+            except Exception as exc:  # noqa: BLE001 - never raise into zenoh
+                self.metrics.inc("handler_errors")
+                self._ratelog.warning("handler error", f"{type(exc).__name__}: {exc} ({key})")
 
         sub = self.session.declare_subscriber(key, on_sample)
         self._handles.append(sub)

@@ -46,7 +46,9 @@ class LearnerService:
         self.env_id = env_id
         self.rt = ServiceRuntime("learner", cfg.id, run, bus, run_dir)
         self.run_name = run
-        self._queue: list[Experience] = []
+        # Experience batches as they arrived, still encoded: a learner that falls behind
+        # holds its backlog at about 220 bytes an experience, not 1.5 KB decoded.
+        self._queue: list[tuple[bytes, str]] = []
         self._qlock = threading.Lock()
         self._wake = threading.Event()
         self.contiguous: dict[str, int] = defaultdict(lambda: -1)
@@ -79,8 +81,8 @@ class LearnerService:
         if self.policy_mode:
             self._start_policy_mode(spec)
         self.model_pub = self.rt.bus.publisher(keys.model(self.cfg.id), drop_when_congested=False)
-        self.rt.bus.subscribe(keys.any("experience"), ExperienceBatch, self._on_experiences,
-                              check=experience_batch_check(spec))
+        self._batch_check = experience_batch_check(spec)
+        self.rt.bus.subscribe_encoded(keys.any("experience"), self._on_experiences)
         self.rt.bus.queryable(keys.model(self.cfg.id),
                               lambda _p: [self.latest] if self.latest else [])
         if not restored:
@@ -171,17 +173,27 @@ class LearnerService:
 
     # -- input -------------------------------------------------------------------------
 
-    def _on_experiences(self, batch: ExperienceBatch) -> None:
+    def _on_experiences(self, payload: bytes, key: str) -> None:
         with self._qlock:
-            self._queue.extend(batch.experiences)
+            self._queue.append((payload, key))
         self._wake.set()
+
+    def _arrived(self) -> list[Experience]:
+        """The queued batches' experiences, each batch validated now (a bad one counted
+        and dropped as it would be on arrival)."""
+        with self._qlock:
+            queued, self._queue = self._queue, []
+        out: list[Experience] = []
+        for payload, key in queued:
+            batch = self.rt.bus.accept(payload, key, ExperienceBatch, self._batch_check)
+            if batch is not None:
+                out.extend(batch.experiences)
+        return out
 
     # -- one update --------------------------------------------------------------------
 
     def _collect(self) -> list[tuple[Experience, str, int]]:
-        with self._qlock:
-            arrived, self._queue = self._queue, []
-        for exp in arrived:
+        for exp in self._arrived():
             if exp.seq <= self.contiguous[exp.actor_id] or exp.seq in self.pending[exp.actor_id]:
                 self.rt.metrics.inc("rejected.duplicate")
                 continue
