@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import threading
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,9 @@ from shared.validation import (
 )
 
 GAP_RETRY_S = 0.5
+# The most experiences one update takes from the inbox: a learner far behind learns its
+# backlog in steps (publishing a model after each) and decodes only what it learns next.
+TAKE_AT_MOST = 1000
 TOUCHED_EVERY_S = 0.2
 
 
@@ -48,7 +51,7 @@ class LearnerService:
         self.run_name = run
         # Experience batches as they arrived, still encoded: a learner that falls behind
         # holds its backlog at about 220 bytes an experience, not 1.5 KB decoded.
-        self._queue: list[tuple[bytes, str]] = []
+        self._queue: deque[tuple[bytes, str]] = deque()
         self._qlock = threading.Lock()
         self._wake = threading.Event()
         self.contiguous: dict[str, int] = defaultdict(lambda: -1)
@@ -179,15 +182,21 @@ class LearnerService:
         self._wake.set()
 
     def _arrived(self) -> list[Experience]:
-        """The queued batches' experiences, each batch validated now (a bad one counted
-        and dropped as it would be on arrival)."""
-        with self._qlock:
-            queued, self._queue = self._queue, []
+        """The oldest queued batches' experiences, up to about TAKE_AT_MOST, each batch
+        validated now (a bad one counted and dropped as it would be on arrival); the rest
+        stay queued, encoded, for the next update."""
         out: list[Experience] = []
-        for payload, key in queued:
+        while len(out) < TAKE_AT_MOST:
+            with self._qlock:
+                if not self._queue:
+                    break
+                payload, key = self._queue.popleft()
             batch = self.rt.bus.accept(payload, key, ExperienceBatch, self._batch_check)
             if batch is not None:
                 out.extend(batch.experiences)
+        with self._qlock:
+            if self._queue:
+                self._wake.set()  # more to learn: the next update starts at once
         return out
 
     # -- one update --------------------------------------------------------------------
