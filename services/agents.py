@@ -96,8 +96,9 @@ AGENTS: dict[str, Agent] = {a.name: a for a in (
     Agent("rmax", "R-Max: counts per state-action, unknown pairs worth Vmax; value iteration",
           "rmax", "value_iteration"),
     Agent("texplore", "TEXPLORE: random forests of C4.5/M5 trees predicting relative effects; "
-          "UCT(lambda) on the forest (value iteration with explicit exploration where the "
-          "env's discrete states can be listed in full)", "texplore", "uct",
+          "UCT(lambda) on the forest (with no planner option, chosen from the env's description: "
+          "value iteration with explicit exploration where its discrete states can be listed "
+          "in full, VANIR on a joint model or a binned view where they suit)", "texplore", "uct",
           planner_by_env_path="services.planner.forest_planner:forest_planner"),
     Agent("qlearning", "Q-learning, tabular or tile-coded; epsilon-greedy 0.1; no planner",
           "qlearning", None, "epsilon"),
