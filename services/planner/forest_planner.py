@@ -26,7 +26,7 @@ keeps a small probability, and UCT plans greedily (value iteration's explicit ex
 would tour every cell). On Mountain Car, 3,000 steps, 6 seeds: episodes 1-10 -174 against
 -444 for M5 trees on the real state. Where the end is a failure (a pole that falls) the
 task is to hold a precise state, which cells of that size blur (the pendulum, episodes
-11-20, 3 seeds: 10 steps balanced in bins, 46 on the real state); a real-valued reward
+11-20, 3 seeds: 11 steps balanced in bins, 46 on the real state); a real-valued reward
 (the car's, Puddle World's), more features or no declared reward model keep M5 trees on
 the real state too.
 """
