@@ -11,18 +11,16 @@ from __future__ import annotations
 import argparse
 import re
 import time
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from deploy.check_apart import checked_apart
+from deploy.config_check import checked
 from deploy.local import LocalRun
 from deploy.supervisor import Supervisor, free_port
 from rtmba.env_flags import user_env_options
 from services.agents import agent as registry_agent
-from services.agents import make_learner, resolve
-from services.env.registry import make_env
-from services.env.seeds import read_seeds
-from shared.config import Config, ConfigError, build, load
+from shared.config import ConfigError, build, load
 from shared.options import OptionError
 
 # Flags that may go with --resume: the run's config.toml decides everything else.
@@ -131,9 +129,10 @@ def run_from_args(args: argparse.Namespace) -> int:
               or _settings(getattr(args, "set", []) or []).get("planner", {}).get("algorithm")
               or (base.planner.algorithm if "algorithm" in base.planner.model_fields_set
                   else None))
-    config, why = checked(config, chosen)
+    # On the bus the supervisor outlives every check: it checks in a child process.
+    config, why = checked(config, chosen) if local else checked_apart(config, chosen)
     run_dir.mkdir(parents=True, exist_ok=True)
-    per_action = ("one update" if entry.planner is None
+    per_action = ("one update" if entry.planner_name is None
                   else "one solve" if config.planner.algorithm == "value_iteration"
                   else f"{config.actor.rollouts} planning updates")
     budget = (f"budgeted ({per_action} per action)" if config.actor.rollouts
@@ -141,7 +140,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     length = (f"{config.env.total_steps} steps" if config.env.total_steps
               else f"{config.env.episodes} episodes")
     where = "in one process" if local else "on the bus"
-    own = entry.planner.name if entry.planner is not None else None
+    own = entry.planner_name
     planned = (f" (planner {config.planner.algorithm}, chosen from the env's description: "
                f"{why})" if own is not None and chosen is None and why else "")
     print(f"rtmba: {agent_name}{planned} on {env_name}, {length}, {budget}, {where}; results "
@@ -151,76 +150,6 @@ def run_from_args(args: argparse.Namespace) -> int:
     supervisor = Supervisor(config, run_dir, config.env.episodes, quiet=args.quiet,
                             timeout_s=config.run.timeout_s, total_steps=config.env.total_steps)
     return supervisor.run()
-
-
-def checked(config: Config, planner_chosen: str | None) -> tuple[Config, str]:
-    """``config`` with the env built once to check it, the seeds file read, and the agent's
-    options resolved against the env and written in full, and why the env's description
-    chose its planner ("" when it did not); ConfigError says what to fix."""
-    env = make_env(config.env.name, config.env.options, config.env.seed)
-    try:
-        if config.env.seeds_file:
-            read_seeds(config.env.seeds_file, env.spec)
-        resolved = resolve(config, env.spec, planner_chosen)
-        viewed = _with_view(config, resolved.env_presets)
-        if viewed is not config:  # the description chose how the agent sees the state
-            config = viewed
-            _close(env)
-            env = make_env(config.env.name, config.env.options, config.env.seed)
-        # Built once here, so a part that refuses this env says so before any process.
-        make_learner(env.spec, config.learner.model_copy(
-            update={"options": resolved.tables()[0]}))
-        if config.run.learner_shards > 1:  # as the last shard, which trains the fewest
-            shards = config.run.learner_shards
-            try:
-                make_learner(env.spec, config.learner.model_copy(update={
-                    "options": resolved.tables()[0], "shard": shards - 1, "shards": shards}))
-            except ValueError as exc:
-                raise ValueError(f"--learner-shards (run.learner_shards) {shards}: {exc}") \
-                    from None
-    except (OptionError, ValueError) as exc:
-        raise ConfigError(str(exc)) from None
-    finally:
-        _close(env)
-    learner_table, planner_table = resolved.tables()
-    data = config.model_dump(exclude_none=True)
-    data["learner"]["options"] = learner_table
-    data["planner"]["options"] = planner_table
-    if resolved.planner is not None:
-        data["planner"]["algorithm"] = resolved.planner
-    _apply_real_action_rule(data["actor"], resolved.planner_options)
-    return build(data, "rtmba run"), resolved.planner_why
-
-
-def _with_view(config: Config, presets: Mapping[str, str]) -> Config:
-    """``config`` with the env options the description's choice needs, unless the user set
-    any of them (then the user's view of the state stands, whole)."""
-    options = dict(config.env.options or {})
-    if not presets or any(key in options for key in presets):
-        return config
-    env = config.env.model_copy(update={"options": {**presets, **options}})
-    return config.model_copy(update={"env": env})
-
-
-def _close(env: Any) -> None:
-    close = getattr(env, "close", None)
-    if callable(close):
-        close()
-
-
-def _apply_real_action_rule(actor: dict[str, Any], planner_options: Any) -> None:
-    """A planner exploration that explores through the real action (TEXPLORE's epsilon,
-    boltzmann) sets the actor's choice, where every real action is made, in real time and
-    budgeted, on the bus and in one process. ConfigError when the actor was told otherwise."""
-    rule_of = getattr(planner_options, "real_action_rule", None)
-    rule = rule_of() if rule_of is not None else None
-    if rule is None:
-        return
-    told = actor.get("exploration", "greedy")
-    if told not in ("greedy", rule.exploration):
-        raise ConfigError(f"planner.options exploration {rule.exploration} chooses the real "
-                          f"action, but actor.exploration is {told}: set one of them")
-    actor.update(exploration=rule.exploration, epsilon=rule.epsilon, tau=rule.tau)
 
 
 def resume_from_args(args: argparse.Namespace) -> int:

@@ -157,7 +157,7 @@ class Supervisor:
             extra = [] if shards == 1 else ["--id", learner_id, "--shard", f"{k}/{shards}"]
             children.append(child("learner", learner_id, shards == 1, extra))
         # Model-free agents publish their policy from the learner: no planner runs.
-        if agent(config.learner.agent).planner is not None:
+        if agent(config.learner.agent).planner_name is not None:
             for j, planner_id in enumerate(planner_ids):
                 extra = [] if p == 1 else ["--id", planner_id,
                                            "--seed", str(config.planner.seed + j)]

@@ -23,12 +23,12 @@ cost) is seen through bins: 10 per continuous feature, one centred on 0, while t
 at most 1,000 cells. C4.5 trees then learn each cell's effects from every visit to it, with
 leaves shrunk towards their parents (``leaf_shrink`` 2) so that a rare way out of a cell
 keeps a small probability, and UCT plans greedily (value iteration's explicit exploration
-would tour every cell). On Mountain Car, 3,000 steps, 6 seeds: episodes 1-10 -174 against
--444 for M5 trees on the real state. Where the end is a failure (a pole that falls) the
-task is to hold a precise state, which cells of that size blur (the pendulum, episodes
-11-20, 3 seeds: 11 steps balanced in bins, 46 on the real state); a real-valued reward
-(the car's, Puddle World's), more features or no declared reward model keep M5 trees on
-the real state too.
+would tour every cell). On Mountain Car, 3,000 steps, 300 rollouts an action, 6 seeds:
+episodes 1-10 -144 against -444 for M5 trees on the real state. Where the end is a failure
+(a pole that falls) the task is to hold a precise state, which cells of that size blur
+(the pendulum, episodes 11-20, 3 seeds: 11 steps balanced in bins, 46 on the real state);
+a real-valued reward (the car's, Puddle World's), more features or no declared reward
+model keep M5 trees on the real state too.
 """
 
 from __future__ import annotations

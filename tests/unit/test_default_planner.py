@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.run_config import checked
+from deploy.config_check import checked
 from services.agents import resolve
 from services.env.registry import make_env
 from services.learner.texplore_agent import TexploreAgent, TexploreOptions

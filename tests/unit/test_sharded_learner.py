@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.run_config import checked
+from deploy.config_check import checked
 from deploy.supervisor import Supervisor
 from services.agents import make_learner
 from services.env.random_play import random_transitions

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.run_config import _apply_real_action_rule
+from deploy.config_check import _apply_real_action_rule
 from rtmba.cli import main
 from services.planner.tree_models import draw_trees, one_tree_per_output
 from services.planner.uct import Exploration, UCTPlanner
