@@ -8,6 +8,7 @@ position is in (depth = 0.1 - distance to the segment; where the puddles overlap
 count, so the worst step is -81). Reaching the goal, x + y >= 1.9, gives 0 and ends the
 episode (the convention of the thesis's other goal tasks). Start uniform over the square
 outside the goal (for the deterministic variant too; only the moves lose their noise).
+The reward and termination are declared as the env's ``reward_model``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 from services.env.base import BuiltinEnv
 from services.env.grid import EAST, MOVE_NAMES, NORTH, SOUTH, WEST
-from shared.description import EnvSpec, FeatureSpec
+from shared.description import EnvSpec, FeatureSpec, RewardModel
 
 ACTION_NAMES = MOVE_NAMES  # the grid worlds' four moves, here in continuous steps
 STEP = 0.05
@@ -33,6 +34,18 @@ RADIUS = 0.1
 PUDDLE_COST = 400.0
 STEP_REWARD = -1.0
 GOAL_SUM = 1.9
+
+
+
+
+def _depth_expression(a: tuple[float, float], b: tuple[float, float]) -> str:
+    """The depth of the next state ``y`` in the puddle around the axis-parallel segment
+    ``a``-``b``, as a reward expression."""
+    (ax, ay), (bx, by) = a, b
+    nearest_x = f"clip(y[0], {min(ax, bx)}, {max(ax, bx)})"
+    nearest_y = f"clip(y[1], {min(ay, by)}, {max(ay, by)})"
+    distance = f"sqrt((y[0] - {nearest_x}) ** 2 + (y[1] - {nearest_y}) ** 2)"
+    return f"maximum(0, {RADIUS} - {distance})"
 
 
 def segment_distance(p: tuple[float, float], a: tuple[float, float],
@@ -53,6 +66,13 @@ def puddle_penalty(x: float, y: float) -> float:
 
 def at_goal(x: float, y: float) -> bool:
     return x + y >= GOAL_SUM
+
+
+# Both puddles are axis-parallel segments, so the distance to each is a clip and a root.
+REWARD_MODEL = RewardModel(
+    reward=f"where(y[0] + y[1] >= {GOAL_SUM}, 0, {STEP_REWARD} - {PUDDLE_COST} * ("
+           + " + ".join(_depth_expression(a, b) for a, b in PUDDLES) + "))",
+    terminal=f"y[0] + y[1] >= {GOAL_SUM}")
 
 
 def _goal_problem(values: np.ndarray) -> str | None:
@@ -77,6 +97,7 @@ class PuddleWorld(BuiltinEnv):
             reward_continuous=True,  # -400 x depth inside a puddle
             stochastic=self.stochastic,
             episodic=True,
+            reward_model=REWARD_MODEL,
         )
         super().__init__(spec, seed)
         self._x = self._y = 0.0

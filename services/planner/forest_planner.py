@@ -17,18 +17,19 @@ per-feature changes into states no step makes, and the novelty bonus is earned i
 invented states (Light World, 2,000 steps, 6 seeds: greedy on the factored model leaves
 the first room once in 6 runs; VANIR on the joint model every time, +23 against +1.7).
 
-A continuous state of few features whose reward takes a few values and whose declared
-reward model ends the episode at its best reward (a goal to reach, every other step a
-cost) is seen through bins: 10 per continuous feature, one centred on 0, while the grid has
-at most 1,000 cells. C4.5 trees then learn each cell's effects from every visit to it, with
-leaves shrunk towards their parents (``leaf_shrink`` 2) so that a rare way out of a cell
-keeps a small probability, and UCT plans greedily (value iteration's explicit exploration
-would tour every cell). On Mountain Car, 3,000 steps, 300 rollouts an action, 6 seeds:
-episodes 1-10 -144 against -444 for M5 trees on the real state. Where the end is a failure
-(a pole that falls) the task is to hold a precise state, which cells of that size blur
-(the pendulum, episodes 11-20, 3 seeds: 11 steps balanced in bins, 46 on the real state);
-a real-valued reward (the car's, Puddle World's), more features or no declared reward
-model keep M5 trees on the real state too.
+A continuous state of few features whose declared reward model ends the episode at its
+best reward (a goal to reach, every other step a cost) is seen through bins: 10 per
+continuous feature, one centred on 0, while the grid has at most 1,000 cells. C4.5 trees
+then learn each cell's effects from every visit to it, with leaves shrunk towards their
+parents (``leaf_shrink`` 2) so that a rare way out of a cell keeps a small probability,
+and UCT plans greedily (value iteration's explicit exploration would tour every cell).
+On Mountain Car, 3,000 steps, 300 rollouts an action, 6 seeds: episodes 1-10 -144
+against -444 for M5 trees on the real state; on Puddle World (its real-valued reward
+learned by M5 trees of the bins), 3,200 steps, 6 seeds: 69 goals against 6.8. Where the
+end is a failure (a pole that falls) the task is to hold a precise state, which cells of
+that size blur (the pendulum, episodes 11-20, 3 seeds: 11 steps balanced in bins, 46 on
+the real state); more features, or no declared reward model (the car, Cart-Pole), keep
+M5 trees on the real state too.
 """
 
 from __future__ import annotations
@@ -115,21 +116,19 @@ def forest_planner(spec: EnvSpec, learner_options: Any) -> PlannerChoice | None:
     and the model takes no action history; UCT with VANIR (v 1, n 3) on a joint model where
     they are discrete, span more and no reward is negative; greedy UCT on C4.5 trees of the
     state seen in 10 zero-centred bins per feature (leaf_shrink 2) where some are continuous,
-    the bins make at most 1,000 cells, the reward is not real-valued and the declared
-    reward model ends at a goal; otherwise the agent's own planner."""
+    the bins make at most 1,000 cells and the declared reward model ends at a goal;
+    otherwise the agent's own planner."""
     if getattr(learner_options, "history", 0):
         return None  # value iteration plans over states, not action histories
     states = enumerable_states(spec)
     bound = ValueIterationOptions().max_states
     if states is None:
         cells = binned_cells(spec)
-        if spec.reward_continuous or cells is None or cells > MAX_BINNED_CELLS \
-                or not ends_at_goal(spec):
+        if cells is None or cells > MAX_BINNED_CELLS or not ends_at_goal(spec):
             return None
-        return PlannerChoice("uct", {}, f"{cells} cells of 10 bins per continuous feature, "
-                             "a reward of few values and a goal to reach: UCT, greedy, on "
-                             "C4.5 trees of the bins (leaf_shrink 2)", BINNED_MODEL,
-                             BINNED_VIEW)
+        return PlannerChoice("uct", {}, f"{cells} cells of 10 bins per continuous feature "
+                             "and a goal to reach: UCT, greedy, on C4.5 trees of the bins "
+                             "(leaf_shrink 2)", BINNED_MODEL, BINNED_VIEW)
     if states > bound:
         if spec.reward_min < 0:
             return None

@@ -43,8 +43,8 @@ def test_small_discrete_envs_get_value_iteration_with_explicit_exploration(
     assert "discrete states" in resolved.planner_why
 
 
-@pytest.mark.parametrize("env", ["fuelworld", "carvel", "cartpole", "puddleworld", "pendulum",
-                                 "acrobot", "bicycle"])
+@pytest.mark.parametrize("env", ["fuelworld", "carvel", "cartpole", "pendulum", "acrobot",
+                                 "bicycle"])
 def test_large_or_continuous_envs_keep_uct(tmp_path: Path, env: str) -> None:
     resolved = resolve(_config(tmp_path), make_env(env, None, 0).spec)
     assert resolved.planner == "uct"
@@ -69,8 +69,10 @@ def test_a_large_discrete_env_without_step_costs_explores_with_vanir_on_a_joint_
     assert free.planner_options.exploration == "vanir" and free.learner_options.joint
 
 
-def test_a_small_continuous_state_with_a_goal_is_seen_through_bins(tmp_path: Path) -> None:
-    resolved = resolve(_config(tmp_path), make_env("mountaincar", None, 0).spec)
+@pytest.mark.parametrize("env", ["mountaincar", "puddleworld"])
+def test_a_small_continuous_state_with_a_goal_is_seen_through_bins(tmp_path: Path,
+                                                                   env: str) -> None:
+    resolved = resolve(_config(tmp_path), make_env(env, None, 0).spec)
     assert resolved.planner == "uct"
     assert resolved.planner_options.exploration == "greedy"
     assert resolved.learner_options.leaf_shrink == 2.0
@@ -78,7 +80,8 @@ def test_a_small_continuous_state_with_a_goal_is_seen_through_bins(tmp_path: Pat
     assert "100 cells" in resolved.planner_why
 
 
-def test_binned_cells_bound_and_real_valued_rewards_keep_the_real_state(tmp_path: Path) -> None:
+def test_the_binned_cells_bound_and_an_end_that_is_no_goal_keep_the_real_state(
+        tmp_path: Path) -> None:
     def spec(d: int, reward: str = "where(y[0] >= 1, 0, -1)", terminal: str = "y[0] >= 1",
              **kw) -> EnvSpec:
         return EnvSpec(name="t", num_actions=2, reward_min=-1, reward_max=0, **kw,
@@ -88,7 +91,10 @@ def test_binned_cells_bound_and_real_valued_rewards_keep_the_real_state(tmp_path
     assert binned_cells(spec(3)) == 1_000
     assert resolve(_config(tmp_path), spec(3)).env_presets
     assert not resolve(_config(tmp_path), spec(4)).env_presets
-    assert not resolve(_config(tmp_path), spec(2, reward_continuous=True)).env_presets
+    assert resolve(_config(tmp_path), spec(2, reward_continuous=True)).env_presets
+    undeclared = EnvSpec(name="t", num_actions=2, reward_min=-1, reward_max=0, features=(
+        FeatureSpec(name="x", min=-1, max=1, discrete=False),))
+    assert not resolve(_config(tmp_path), undeclared).env_presets
     # An end that is a failure (the worst reward) is no goal; nor is a model never ending.
     falls = spec(2, reward="where(abs(y[0]) > 0.5, -1, 0)", terminal="abs(y[0]) > 0.5")
     assert ends_at_goal(spec(2)) and not ends_at_goal(falls)
