@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from services.agents import make_learner, resolve
+from services.agents import agent, make_learner, resolve
 from services.env.registry import make_env
 from services.env.seeds import read_seeds
 from shared.config import Config, ConfigError, build
@@ -25,7 +25,7 @@ def checked(config: Config, planner_chosen: str | None) -> tuple[Config, str]:
     try:
         if config.env.seeds_file:
             read_seeds(config.env.seeds_file, env.spec)
-        resolved = resolve(config, env.spec, planner_chosen)
+        resolved = resolve(config, env.spec, planner_chosen, _own_description(config))
         viewed = _with_view(config, resolved.env_presets)
         if viewed is not config:  # the description chose how the agent sees the state
             config = viewed
@@ -54,6 +54,29 @@ def checked(config: Config, planner_chosen: str | None) -> tuple[Config, str]:
         data["planner"]["algorithm"] = resolved.planner
     _apply_real_action_rule(data["actor"], resolved.planner_options)
     return build(data, "rtmba run"), resolved.planner_why
+
+
+# The env options that change how the agent sees the state, not the env itself.
+VIEW_OPTIONS = ("bins", "bin_align")
+
+
+def _own_description(config: Config) -> Any:
+    """The env's own description when the user's options bin its state (None otherwise):
+    TEXPLORE's defaults follow what the env is, not the view the user chose of it (binned
+    Mountain Car is still a continuous task with a goal, not a small discrete one)."""
+    options = dict(config.env.options or {})
+    if not any(key in options for key in VIEW_OPTIONS) \
+            or agent(config.learner.agent).planner_by_env_path is None:
+        return None  # no view to see through, or no defaults that depend on the env
+    try:
+        own = make_env(config.env.name, {k: v for k, v in options.items()
+                                         if k not in VIEW_OPTIONS}, config.env.seed)
+    except ValueError:
+        return None  # an env that cannot be built unbinned: the view is all there is
+    try:
+        return own.spec
+    finally:
+        _close(own)
 
 
 def _with_view(config: Config, presets: Mapping[str, str]) -> Config:

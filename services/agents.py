@@ -269,17 +269,20 @@ class ResolvedAgent:
                 as_table(self.planner_options) if self.planner_options is not None else {})
 
 
-def resolve(config: Config, spec: EnvSpec, planner_chosen: str | None = None) -> ResolvedAgent:
+def resolve(config: Config, spec: EnvSpec, planner_chosen: str | None = None,
+            described: EnvSpec | None = None) -> ResolvedAgent:
     """``config``'s agent checked against the env ``spec`` before anything starts: its
     options, its planner's, and what the two must agree on. OptionError (or ValueError from
-    a part that refuses the env) says what to change."""
+    a part that refuses the env) says what to change. ``described`` is the env's own
+    description where the user's options show it otherwise (bins of a continuous state):
+    the defaults are chosen from it."""
     entry = agent(config.learner.agent)
     planner = planner_for(entry, planner_chosen)
     lopts = learner_options(entry, config.learner.options)
     check_env = getattr(entry.learner, "check_env", None)  # a learner that may refuse the env
     if check_env is not None:
         check_env(spec, lopts)
-    choice = by_env(entry, spec, lopts, planner_chosen, config.planner.options)
+    choice = by_env(entry, described or spec, lopts, planner_chosen, config.planner.options)
     presets: Mapping[str, Any] = {}
     if choice is not None:
         planner, presets = choice.planner, choice.presets

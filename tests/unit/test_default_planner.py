@@ -139,9 +139,13 @@ def test_a_run_config_sees_the_env_through_the_chosen_bins_unless_the_user_chose
     config, why = checked(_config(tmp_path, "[env]\nname = 'mountaincar'\n"), None)
     assert config.env.options == {"bins": "10", "bin_align": "zero"}
     assert config.learner.options["leaf_shrink"] == 2.0 and "cells" in why
-    # The user's own bins stand, whole: no zero alignment is added to them.
-    own, _ = checked(_config(tmp_path, "[env]\nname = 'mountaincar'\n"
-                                       "options = { bins = '6' }\n"), None)
+    # The user's own bins stand, whole: no zero alignment is added to them; the defaults
+    # still follow the env's own description (a continuous task with a goal), not value
+    # iteration's rule for small discrete spaces.
+    own, why = checked(_config(tmp_path, "[env]\nname = 'mountaincar'\n"
+                                         "options = { bins = '6' }\n"), None)
     assert own.env.options == {"bins": "6"}
+    assert own.planner.algorithm == "uct" and own.learner.options["leaf_shrink"] == 2.0
+    assert "cells" in why
     taxi, why = checked(_config(tmp_path, "[env]\nname = 'taxi'\n"), None)
     assert taxi.env.options == {} and "discrete states" in why
