@@ -6,7 +6,7 @@ once, which loads the learner's and planner's modules (numba, scipy: about 60 MB
 The supervisor stays up for the whole run and needs none of them, so it asks a child: the
 config goes in on stdin as JSON with the planner the user chose, the checked config and
 why the env's description chose what it did come back on stdout; a config the agent
-cannot run exits 2 with the message on stderr.
+cannot run, or an env or option value that is refused, exits 2 with the message on stderr.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def main() -> int:
     request = json.loads(sys.stdin.read())
     try:
         config, why = checked(build(request["config"], "rtmba run"), request["planner"])
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:  # what `rtmba run` reports as a bad setting
         print(str(exc), file=sys.stderr)
         return REFUSED
     print(json.dumps({"config": config.model_dump(mode="json", exclude_none=True),
