@@ -168,7 +168,8 @@ class Bus:
     def subscribe_encoded(self, key: str, handler: Callable[[bytes, str], None]) -> None:
         """``handler(payload, key)`` with every sample's bytes, for a consumer that queues
         messages and validates each with :meth:`accept` when it takes it: held encoded, a
-        backlog of experiences takes about a seventh of the memory it would decoded."""
+        backlog of experiences takes about a seventh of the memory it would decoded. Its
+        exceptions are counted as ``handler_errors``, never raised into zenoh."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -185,17 +186,7 @@ class Bus:
         """``handler(payload)`` with the raw bytes of every sample on ``key``, unvalidated:
         for probes that measure what crosses the wire. Its exceptions are counted as
         ``handler_errors``, never raised into zenoh."""
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                handler(sample.payload.to_bytes())
-            except Exception as exc:  # noqa: BLE001 - never raise into zenoh
-                self.metrics.inc("handler_errors")
-                self._ratelog.warning("handler error", f"{type(exc).__name__}: {exc} ({key})")
-
-        sub = self.session.declare_subscriber(key, on_sample)
-        self._handles.append(sub)
-        self._subscribers.append(sub)
+        self.subscribe_encoded(key, lambda payload, _sample_key: handler(payload))
 
     def queryable(self, key: str,
                   handler: Callable[[dict[str, str]], Sequence[Message]]) -> None:

@@ -11,6 +11,7 @@ import pytest
 
 from services.env.acrobot import Acrobot
 from services.env.registry import make_env
+from tests.unit.reward_model_check import assert_reward_model_matches, steps_from
 
 
 def hand_accel(t1: float, t2: float, d1_: float, d2_: float, tau: float
@@ -124,18 +125,8 @@ def test_reward_model_matches_the_real_rewards() -> None:
     env = Acrobot(seed=2)
     rng = np.random.default_rng(1)
     lows, highs = env.spec.lows, env.spec.highs
-    xs, acts, ys, rewards, ends = [], [], [], [], []
-    while len(xs) < 4000:
-        s = rng.uniform(lows, highs)
-        if tip(s[0], s[1]) > 1:
-            continue
-        env.set_state(s)
-        a = int(rng.integers(3))
-        s2, r, term, _, _ = env.step(a)
-        for v, store in ((s, xs), (a, acts), (s2, ys), (r, rewards), (term, ends)):
-            store.append(v)
-    assert env.spec.reward_model is not None
-    reward, terminal = env.spec.reward_model.evaluate(np.array(xs), np.array(acts),
-                                                      np.array(ys))
-    assert 100 < sum(ends) < 3900
-    assert np.array_equal(reward, rewards) and np.array_equal(terminal, np.array(ends, float))
+    starts = [s for s in (rng.uniform(lows, highs) for _ in range(6000))
+              if tip(s[0], s[1]) <= 1][:4000]
+    steps = steps_from(env, starts, seed=1)
+    assert len(starts) == 4000 and 100 < steps["end"].sum() < 3900
+    assert_reward_model_matches(env, steps)

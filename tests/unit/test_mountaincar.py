@@ -9,6 +9,7 @@ import pytest
 
 from services.env.mountaincar import MountainCar
 from services.env.registry import make_env
+from tests.unit.reward_model_check import assert_reward_model_matches, steps_from
 
 
 def within(count: int, n: int, p: float, z: float = 4.5) -> bool:
@@ -149,19 +150,11 @@ def test_random_walk_stays_in_spec() -> None:
 def test_reward_model_matches_the_real_rewards() -> None:
     env = MountainCar(seed=3)
     rng = np.random.default_rng(0)
-    xs, acts, ys, rewards, ends = [], [], [], [], []
-    for _ in range(3000):
-        s = np.array([rng.uniform(0.4, 0.6 - 1e-9), rng.uniform(-0.07, 0.07)])
-        env.set_state(s)
-        a = int(rng.integers(3))
-        s2, r, term, _, _ = env.step(a)
-        for v, store in ((s, xs), (a, acts), (s2, ys), (r, rewards), (term, ends)):
-            store.append(v)
-    model = env.spec.reward_model
-    assert model is not None
-    reward, terminal = model.evaluate(np.array(xs), np.array(acts), np.array(ys))
-    assert 100 < sum(ends) < 2900
-    assert np.array_equal(reward, rewards) and np.array_equal(terminal, np.array(ends, float))
+    starts = [np.array([rng.uniform(0.4, 0.6 - 1e-9), rng.uniform(-0.07, 0.07)])
+              for _ in range(3000)]
+    steps = steps_from(env, starts, seed=1)
+    assert 100 < steps["end"].sum() < 2900
+    assert_reward_model_matches(env, steps)
     # delayed, the observed transition does not say where the car is
     assert MountainCar(delay=2, seed=0).spec.reward_model is None
 

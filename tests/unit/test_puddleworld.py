@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from services.env.puddleworld import EAST, NORTH, SOUTH, WEST, PuddleWorld
+from tests.unit.reward_model_check import assert_reward_model_matches, steps_from
 
 
 def within(count: int, n: int, p: float, z: float = 4.5) -> bool:
@@ -124,20 +125,10 @@ def test_random_walk_stays_in_spec() -> None:
 def test_reward_model_matches_the_real_rewards() -> None:
     env = PuddleWorld(seed=3)
     rng = np.random.default_rng(0)
-    xs, acts, ys, rewards, ends = [], [], [], [], []
-    for i in range(4000):
-        # Half the starts near the puddles and the goal, where the reward varies.
-        s = rng.uniform(0.0, 1.0, 2) if i % 2 else rng.uniform([0.0, 0.3], [0.95, 0.95])
-        if s[0] + s[1] >= 1.9:
-            continue
-        env.set_state(s)
-        a = int(rng.integers(4))
-        s2, r, term, _, _ = env.step(a)
-        for v, store in ((s, xs), (a, acts), (s2, ys), (r, rewards), (term, ends)):
-            store.append(v)
-    model = env.spec.reward_model
-    assert model is not None
-    reward, terminal = model.evaluate(np.array(xs), np.array(acts), np.array(ys))
-    assert sum(r < -1.0 for r in rewards) > 100 and sum(ends) > 3  # puddles and goals seen
-    assert np.allclose(reward, rewards, atol=1e-9)
-    assert np.array_equal(terminal, np.array(ends, float))
+    # Starts anywhere, near the puddles, and just short of the goal, in turn.
+    boxes = [([0.0, 0.0], [1.0, 1.0]), ([0.0, 0.3], [0.95, 0.95]), ([0.85, 0.85], [1.0, 1.0])]
+    starts = [s for i in range(4500) for s in [rng.uniform(*boxes[i % 3])]
+              if s[0] + s[1] < 1.9]
+    steps = steps_from(env, starts, seed=1)
+    assert (steps["reward"] < -1.0).sum() > 100 and steps["end"].sum() > 50  # both seen
+    assert_reward_model_matches(env, steps)
