@@ -76,7 +76,7 @@ EXPLORATION_PRESETS: Mapping[str, Any] = {"exploration": "ee", "ee_reward": -0.5
 # What UCT explores with on a large discrete space without step costs, and its model.
 VANIR_PRESETS: Mapping[str, Any] = {"exploration": "vanir", "variance": 1.0, "novelty": 3.0}
 JOINT_MODEL: Mapping[str, Any] = {"joint": True}
-# A small continuous state with a reward of few values, seen through bins.
+# A small continuous state with a declared goal, seen through bins.
 BINNED_VIEW: Mapping[str, str] = {"bins": "10", "bin_align": "zero"}
 BINNED_MODEL: Mapping[str, Any] = {"leaf_shrink": 2.0}
 BINS_PER_FEATURE, MAX_BINNED_CELLS = 10, 1_000
