@@ -9,9 +9,18 @@ STAMP := $(VENV)/.installed-stamp
 DEMO_EPISODES ?= 40
 FAST_JOBS ?= 2
 
-.PHONY: demo test test-fast lint typecheck install clean
+# The kernels compiled ahead of time (shared/kernels.py): again whenever a source changed.
+KERNELS := shared/compiled_kernels.json
+KERNEL_SOURCES := $(shell find shared services rtmba -name '*.py')
 
-install: $(STAMP)
+.PHONY: demo test test-fast lint typecheck install kernels clean
+
+install: $(STAMP) $(KERNELS)
+
+kernels: $(KERNELS)
+
+$(KERNELS): $(STAMP) $(KERNEL_SOURCES)
+	$(BIN)/python -m rtmba.build_kernels
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -19,16 +28,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
-demo: $(STAMP)
+demo: $(STAMP) $(KERNELS)
 	$(BIN)/rtmba run --env taxi --agent rmax --episodes $(DEMO_EPISODES) --rollouts 1 --seed 1
 
 # The unit tests on $(FAST_JOBS) workers; the integration tests one at a time, since their
 # real-time checks want the machine's CPUs to themselves.
-test: $(STAMP)
+test: $(STAMP) $(KERNELS)
 	$(BIN)/python -m pytest -q -n $(FAST_JOBS) tests/unit
 	$(BIN)/python -m pytest -q tests/integration
 
-test-fast: $(STAMP)
+test-fast: $(STAMP) $(KERNELS)
 	$(BIN)/python -m pytest -q -m "not slow" -n $(FAST_JOBS)
 
 lint: $(STAMP)
@@ -39,4 +48,4 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) runs
+	rm -rf $(VENV) runs shared/compiled_kernels*

@@ -9,15 +9,16 @@ resident: it is imported the first time a grid interpolates.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from shared.kernels import kernel
 
 # A point this close to a node (in units of the node spacing) is that node: the weights are
 # then exactly 0 and 1, so values at the nodes come back unchanged despite rounding in x.
 SNAP = 1e-9
 
 
-@nb.njit(cache=True)
+@kernel
 def cells(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.ndarray,
            strides: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     m, d = x.shape
@@ -28,7 +29,7 @@ def cells(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.ndarr
     return base, frac
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def point_cell(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.ndarray,
                strides: np.ndarray, frac: np.ndarray) -> int:  # pragma: no cover - compiled
     """One point's cell, clipped into the box: its lowest node's flat number, and the
@@ -50,7 +51,7 @@ def point_cell(x: np.ndarray, lows: np.ndarray, spacing: np.ndarray, counts: np.
     return b
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def corner_weights(base: int, frac: np.ndarray, offsets: np.ndarray, idx: np.ndarray,
                    w: np.ndarray) -> None:  # pragma: no cover - compiled
     """One point's 2**D corner node numbers and weights into ``idx`` and ``w``, from its
@@ -71,7 +72,7 @@ def corner_weights(base: int, frac: np.ndarray, offsets: np.ndarray, idx: np.nda
         n *= 2
 
 
-@nb.njit(cache=True)
+@kernel
 def corners(base: np.ndarray, frac: np.ndarray,
              offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
     m, d = frac.shape
@@ -83,7 +84,7 @@ def corners(base: np.ndarray, frac: np.ndarray,
     return idx, w
 
 
-@nb.njit(cache=True)
+@kernel
 def blend(idx: np.ndarray, w: np.ndarray, values: np.ndarray) -> np.ndarray:  # pragma: no cover
     m, k = idx.shape
     out = np.zeros((m, values.shape[1]))

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
+from shared.kernels import kernel
 from shared.structure import ObjectView, RelationSpec, Term
 
 
@@ -118,7 +118,7 @@ def compile_relations(view: ObjectView) -> RelationArrays:
         np.array(b.tables, np.float64))
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _term(rel, t, state):
     f = rel.term_feature[t]
     if f < 0:
@@ -133,7 +133,7 @@ def _term(rel, t, state):
     return rel.tables[start + int(idx)]
 
 
-@nb.njit(cache=True)
+@kernel
 def relation_bits(rel, state, out):
     """Each relation's truth in ``state`` as 1.0 or 0.0, into ``out`` (one per relation)."""
     alt_start, pair_start = rel.alt_start, rel.pair_start

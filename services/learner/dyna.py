@@ -22,19 +22,19 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
-import numba as nb
 import numpy as np
 
 from services.learner.qlearning import TabularQ, _check_transition
 from shared.choice import explore
 from shared.description import EnvSpec
+from shared.kernels import kernel
 from shared.options import keyword_arguments, option
 from shared.transition import Transition
 
 _INITIAL_PAIRS = 256
 
 
-@nb.njit(cache=True)
+@kernel
 def _simulate(q: np.ndarray, pair_row: np.ndarray, pair_act: np.ndarray, pair_n: np.ndarray,
               out_s2: np.ndarray, out_r: np.ndarray, out_term: np.ndarray, num_pairs: int,
               u_pair: np.ndarray, u_out: np.ndarray, alpha: float, gamma: float,

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
 from shared.description import EnvSpec
 from shared.forest.format import ForestSnapshot
 from shared.forest.inference import NO_DATA_REWARD, encode_input, output_distribution, output_mean
+from shared.kernels import kernel
 from shared.relation_kernel import RelationArrays, relation_bits
 from shared.snapshots.tabular import TabularModel, state_key
 
@@ -77,7 +77,7 @@ def check_tabulable(spec: EnvSpec, history: int) -> None:
                          "for learner.options.history > 0")
 
 
-@nb.njit(cache=True)
+@kernel
 def _expand(forest, state, lows, highs, min_prob, out, scratch):
     """Every action's expected reward, termination and joint successor distribution from
     ``state`` into ``out`` (an :class:`Expansion`, each action's probabilities summing to
@@ -164,7 +164,7 @@ def _expand(forest, state, lows, highs, min_prob, out, scratch):
         count[a] = k
 
 
-@nb.njit(cache=True)
+@kernel
 def _expand_all(forest, states, lows, highs, min_prob, out, scratch):
     """:func:`_expand` for every row of ``states``, into row b of each array of ``out``."""
     for b in range(states.shape[0]):

@@ -41,11 +41,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
 from shared.grid import Grid
 from shared.grid_kernels import corner_weights, point_cell
+from shared.kernels import kernel
 
 
 @dataclass(frozen=True)
@@ -173,7 +173,7 @@ def _pair_array(name: str, value: np.ndarray, n: int, na: int | None = None,
 
 # fastmath: the values are finite (checked on the way in), and letting the compiler reorder
 # the blend's sums makes a sweep 15-35% faster; the fixed point is the same to rounding.
-@nb.njit(cache=True, fastmath=True)
+@kernel(fastmath=True)
 def _gauss_seidel(q: np.ndarray, succ_base: np.ndarray, succ_frac: np.ndarray,
                   const: np.ndarray, coef: np.ndarray, offsets: np.ndarray, tol: float,
                   max_sweeps: int) -> tuple[int, float]:  # pragma: no cover - compiled
@@ -214,7 +214,7 @@ def _gauss_seidel(q: np.ndarray, succ_base: np.ndarray, succ_frac: np.ndarray,
     return sweeps, residual
 
 
-@nb.njit(cache=True)
+@kernel
 def _held_backups(nodes: np.ndarray, change: np.ndarray, reward: np.ndarray,
                   terminal: np.ndarray, uncertainty: np.ndarray, lows: np.ndarray,
                   highs: np.ndarray, spacing: np.ndarray, counts: np.ndarray,

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
 from shared.forest.format import KIND_M5, ForestArrays
+from shared.kernels import kernel
 
 MODELS = ("average", "sampled", "optimistic")
 
@@ -88,7 +88,7 @@ def tree_view(forest: ForestArrays) -> TreeView:
                     m.coef, m.count)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _m5_predict(view, root, smooth_k, x):
     """:func:`shared.forest.inference.m5_tree_predict` on a :class:`TreeView`."""
     feature, threshold, left, right = view.m_feature, view.m_threshold, view.m_left, view.m_right
@@ -113,7 +113,7 @@ def _m5_predict(view, root, smooth_k, x):
     return acc + w * q
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _c45_leaf(view, node, x):
     """:func:`shared.forest.inference.c45_leaf` on a :class:`TreeView`."""
     feature, kind, threshold, leaf = view.c_feature, view.c_kind, view.c_threshold, view.c_leaf
@@ -126,7 +126,7 @@ def _c45_leaf(view, node, x):
     return leaf[node]
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def tree_distribution(view, out, k, x, buf_v, buf_p):
     """Tree ``k``'s distribution of output ``out`` at input ``x`` into ``buf_v/buf_p``: a C4.5
     tree's leaf, an M5 tree's prediction as its one outcome. Returns the number of outcomes,
@@ -151,7 +151,7 @@ def tree_distribution(view, out, k, x, buf_v, buf_p):
     return n
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def tree_mean(view, out, k, x, buf_v, buf_p):
     """(expected value of output ``out`` by tree ``k``, whether the tree has data)."""
     n = tree_distribution(view, out, k, x, buf_v, buf_p)
@@ -161,7 +161,7 @@ def tree_mean(view, out, k, x, buf_v, buf_p):
     return mean, n > 0
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def draw_index(cum_or_probs, n, u, cumulative):
     """The outcome a uniform ``u`` falls on: among ``n`` probabilities, or ``n`` cumulative
     probabilities when ``cumulative``."""

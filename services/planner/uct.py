@@ -36,7 +36,6 @@ import time
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-import numba as nb
 import numpy as np
 
 from services.planner.tree_models import (
@@ -59,6 +58,7 @@ from shared.forest.inference import (
     seed_sampler,
     visit_stats,
 )
+from shared.kernels import kernel
 from shared.relation_kernel import RelationArrays, relation_bits, relations_for
 
 COUNT_CAP = 10
@@ -240,7 +240,7 @@ RAN, TABLE_FULL, POOL_FULL = 0, 1, 2
 # -- jitted core ------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@kernel
 def state_key(s, key):
     code = np.int64(0)
     for i in range(s.size):
@@ -250,7 +250,7 @@ def state_key(s, key):
     return code
 
 
-@nb.njit(cache=True)
+@kernel
 def visit_keys(visit_states, key):
     """The planner's key (state features only) of each real visited state."""
     out = np.empty(visit_states.shape[0], dtype=np.int64)
@@ -259,7 +259,7 @@ def visit_keys(visit_states, key):
     return out
 
 
-@nb.njit(cache=True)
+@kernel
 def _index_states(states, n, keymap, key):
     """Key the first ``n`` rows of ``states`` into ``keymap`` (row index by key)."""
     for sid in range(n):
@@ -274,7 +274,7 @@ def default_max_states(width: int, num_actions: int) -> int:
     return max(int(TABLE_BUDGET_MB * 2**20 / per_state), 4096)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _lookup_or_add(s, keymap, key, states, q, nsa, ns, pred_version, counters):
     code = state_key(s, key)
     if code in keymap:
@@ -291,7 +291,7 @@ def _lookup_or_add(s, keymap, key, states, q, nsa, ns, pred_version, counters):
     return sid
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _ucb(sid, q, nsa, ns, bonus_scale):
     best = -np.inf
     choice = 0
@@ -304,7 +304,7 @@ def _ucb(sid, q, nsa, ns, bonus_scale):
     return choice
 
 
-@nb.njit(cache=True)
+@kernel
 def _most_likely_first(values, probs, n):
     """Order the first ``n`` outcomes by probability, highest first (ties keep their
     order), so that one uniform draw picks every feature's likeliest outcomes together."""
@@ -319,7 +319,7 @@ def _most_likely_first(values, probs, n):
         probs[j + 1] = p
 
 
-@nb.njit(cache=True)
+@kernel
 def _fill_joint(sid, a, sv, table, pool, forest, counters, scratch):
     """Joint effects: every feature's pool lists the joint outcomes in the same order with
     the same cumulative probabilities, so one shared draw picks one whole outcome. Returns
@@ -358,7 +358,7 @@ def _fill_joint(sid, a, sv, table, pool, forest, counters, scratch):
     return dis * dim, p_stay
 
 
-@nb.njit(cache=True)
+@kernel
 def _encode_state(sv, a, forest, x):
     """The trees' input for (table state ``sv``: features then history, ``a``), the state's
     relations last when the trees take them."""
@@ -375,7 +375,7 @@ def _encode_state(sv, a, forest, x):
         relation_bits(forest.relations, sv[:dim], x[base:])
 
 
-@nb.njit(cache=True)
+@kernel
 def _fill(sid, a, params, key, table, pool, forest, seen, counters, scratch):
     """Cache the model's prediction for (state ``sid``, action ``a``)."""
     dim, relative, episodic = forest.dim, forest.relative, forest.episodic
@@ -459,7 +459,7 @@ def _fill(sid, a, params, key, table, pool, forest, seen, counters, scratch):
     table.pred_version[sid, a] = counters[MODEL_VERSION]
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _landing_value(s, s_try, a, n_hist, key, keymap, q, lows, highs, s_land):
     """max_a Q of the state a rollout lands in (into ``s_land``) from ``s`` when the
     features come out as ``s_try[:dim]`` (out of bounds: the features stay put; the action
@@ -480,14 +480,14 @@ def _landing_value(s, s_try, a, n_hist, key, keymap, q, lows, highs, s_land):
     return 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _from_pool(sid, a, f, u, table, pool):
     """The outcome a uniform ``u`` picks from (``sid``, ``a``)'s cached run of feature ``f``."""
     off, n = table.pool_offset[sid, a, f], table.pool_len[sid, a, f]
     return pool.value[off + draw_index(pool.cum_prob[off:off + n], n, u, True)]
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _tree_successor(sid, a, s, k, table, pool, forest, view, scratch, s_try):
     """Tree ``k``'s next features for (``s``, ``a``) into ``s_try`` (the trees' input already
     in ``scratch.x``): one draw from each C4.5 leaf, an M5 tree's prediction as it is; an
@@ -511,7 +511,7 @@ def _tree_successor(sid, a, s, k, table, pool, forest, view, scratch, s_try):
         s_try[f] = s[f] + v if relative else v
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _optimistic_outcome(sid, a, s, gamma, key, keymap, table, pool, forest, view, scratch,
                         s_try, s_land, s_best):
     """BOSS-like: tree k of every output taken together as model k, the step's outcome of
@@ -541,7 +541,7 @@ def _optimistic_outcome(sid, a, s, gamma, key, keymap, table, pool, forest, view
     return best_r, best_t
 
 
-@nb.njit(cache=True)
+@kernel
 def _rollouts(n_roll, root, params, key, keymap, table, pool, forest, view, seen, counters,
               path):
     """Run up to ``n_roll`` rollouts from ``root``; returns (status, rollouts done), status
@@ -655,6 +655,14 @@ def _rollouts(n_roll, root, params, key, keymap, table, pool, forest, view, seen
 # -- Python planner ---------------------------------------------------------------------------
 
 
+
+def _new_keymap() -> Any:
+    """An empty numba dict of state key to table row (the search's index). numba is
+    imported here, on a planner's first search, not with the module."""
+    import numba as nb
+
+    return nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
+
 class UCTPlanner:
     def __init__(
         self,
@@ -705,7 +713,7 @@ class UCTPlanner:
         seed_sampler(seed)
         self.nstates = resolve_nstates(nstates, self.dim)
         self._key = _state_key(spec, self.nstates, history)
-        self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
+        self._keymap = _new_keymap()
         self._alloc(self.max_states)
         self._pool = Pool(np.zeros(1 << 16), np.zeros(1 << 16))
         self._counters = np.zeros(5, dtype=np.int64)  # by STATES_USED, POOL_USED, ...
@@ -794,7 +802,7 @@ class UCTPlanner:
         for arr in self._table:
             arr[: keep.size] = arr[keep]
         self._counters[STATES_USED] = keep.size
-        self._keymap = nb.typed.Dict.empty(nb.types.int64, nb.types.int64)
+        self._keymap = _new_keymap()
         _index_states(self._table.states, keep.size, self._keymap, self._key)
         self.evicted_states += n - keep.size
 

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from shared.kernels import kernel
 from shared.snapshots.tabular import TabularModel
 
 
@@ -60,7 +60,7 @@ def solve(
     return q, sweeps
 
 
-@nb.njit(cache=True)
+@kernel
 def _jacobi(q: np.ndarray, kflat: np.ndarray, base: np.ndarray, pair: np.ndarray,
             prob: np.ndarray, dst: np.ndarray, gamma: float, tol: float,
             max_iters: int) -> int:  # pragma: no cover - compiled

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import numba as nb
 import numpy as np
 
 from shared.forest.format import KIND_M5, ForestSnapshot
+from shared.kernels import kernel
 from shared.relation_kernel import RelationArrays, relation_inputs
 
 NO_DATA_REWARD = -0.001  # a model with no reward data predicts this (and self-transitions)
@@ -44,7 +44,7 @@ class Prediction(NamedTuple):
 # -- inputs -----------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@kernel
 def encode_input(state, action, history, num_actions, n_hist, relations):
     """State, action one-hot, ``n_hist`` past actions one-hot (missing ones all-zero), then
     the state's ``relations`` (0/1, one per relation input; empty: none)."""
@@ -64,7 +64,7 @@ def encode_input(state, action, history, num_actions, n_hist, relations):
 # -- M5 -----------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@kernel
 def _m5_node_model(coef, node, x):
     d = coef.shape[1] - 1
     q = coef[node, d]
@@ -73,7 +73,7 @@ def _m5_node_model(coef, node, x):
     return q
 
 
-@nb.njit(cache=True)
+@kernel
 def m5_tree_predict(nodes, root, smooth_k, x):
     """Smoothed prediction at ``x`` of the M5 tree rooted at node ``root`` of ``nodes``
     (an :class:`M5Nodes`); 0.0 when ``root`` < 0 (a tree with no data)."""
@@ -95,7 +95,7 @@ def m5_tree_predict(nodes, root, smooth_k, x):
     return acc + w * _m5_node_model(coef, node, x)
 
 
-@nb.njit(cache=True)
+@kernel
 def m5_tree_predictions(nodes, roots, smooth_k, x, out):
     """Each non-empty tree's prediction (``roots[t]`` >= 0), in tree order, into ``out``;
     returns how many."""
@@ -107,7 +107,7 @@ def m5_tree_predictions(nodes, roots, smooth_k, x, out):
     return m
 
 
-@nb.njit(cache=True)
+@kernel
 def m5_forest_predict(trees, x):
     """(mean, population std) of an :class:`M5Trees`' non-empty trees at ``x``; (0.0, 0.0)
     when every tree is empty."""
@@ -125,7 +125,7 @@ def m5_forest_predict(trees, x):
     return mean, np.sqrt(v / m)
 
 
-@nb.njit(cache=True)
+@kernel
 def m5_forest_predict_many(trees, xs):
     """:func:`m5_forest_predict` for every row of ``xs``: (means, stds)."""
     means = np.empty(xs.shape[0])
@@ -135,7 +135,7 @@ def m5_forest_predict_many(trees, xs):
     return means, stds
 
 
-@nb.njit(cache=True)
+@kernel
 def m5_distribution(nodes, roots, smooth_k, value_range, x, buf_v, buf_p):
     """An M5 output (its trees' ``roots`` in ``nodes``): the non-empty trees' predictions
     (sorted) as equally likely outcomes into ``buf_v/buf_p``; returns (n, disagreement =
@@ -158,7 +158,7 @@ def m5_distribution(nodes, roots, smooth_k, value_range, x, buf_v, buf_p):
 # -- C4.5 -----------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@kernel
 def c45_leaf(nodes, node, x):
     """Leaf index reached by input ``x`` from node ``node`` of ``nodes`` (a
     :class:`C45Nodes`)."""
@@ -172,7 +172,7 @@ def c45_leaf(nodes, node, x):
     return leaf[node]
 
 
-@nb.njit(cache=True)
+@kernel
 def c45_distribution(nodes, roots, tol, x, buf_v, buf_p):
     """Averaged distribution of a C4.5 output (its trees' ``roots`` in ``nodes``, values
     within ``tol`` merged) into ``buf_v/buf_p`` (sorted values); returns (number of
@@ -232,7 +232,7 @@ def c45_distribution(nodes, roots, tol, x, buf_v, buf_p):
 
 # The two entry points are inlined where they are called: a call passing the whole forest
 # by value costs more than their work.
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def output_distribution(forest, out, x, buf_v, buf_p):
     """Distribution of output ``out`` (C4.5 or M5 by ``output_kind``), see
     :func:`c45_distribution` and :func:`m5_distribution`."""
@@ -243,7 +243,7 @@ def output_distribution(forest, out, x, buf_v, buf_p):
                             buf_v, buf_p)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def output_mean(forest, out, x, buf_v, buf_p, empty):
     """Expected value of output ``out`` (``empty`` when no tree has data) and the trees'
     disagreement, as :func:`output_distribution` gives it."""
@@ -259,7 +259,7 @@ def output_mean(forest, out, x, buf_v, buf_p, empty):
 # -- real experience --------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@kernel
 def novelty_distance(state, action, visit_states, visit_start, lows, highs):
     """L1 distance (each feature over its range) from ``state`` to the nearest real state
     where ``action`` was taken; the largest possible distance if it never was."""
@@ -281,7 +281,7 @@ def novelty_distance(state, action, visit_states, visit_start, lows, highs):
     return best
 
 
-@nb.njit(cache=True)
+@kernel
 def visit_stats(key, action, visit_keys, visit_start, visit_counts, visit_rewards,
                 visit_terms):
     """(experiences, reward sum, termination sum) of (a state with ``key``, ``action``);
@@ -300,7 +300,7 @@ def visit_stats(key, action, visit_keys, visit_start, visit_counts, visit_reward
 # -- sampling ---------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@kernel
 def _draw(values, probs, n):
     u = np.random.random()
     acc = 0.0
@@ -311,7 +311,7 @@ def _draw(values, probs, n):
     return values[n - 1]
 
 
-@nb.njit(cache=True)
+@kernel
 def sample_step(forest, state, x, out, buf_v, buf_p):
     """Sample termination then each feature into ``out``; returns (expected reward, term)."""
     dim = forest.dim
@@ -340,7 +340,7 @@ def sample_step(forest, state, x, out, buf_v, buf_p):
     return reward, term
 
 
-@nb.njit(cache=True)
+@kernel
 def seed_sampler(seed):
     """Seed numba's generator used by the jitted samplers and the planner."""
     np.random.seed(seed)

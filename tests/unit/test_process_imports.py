@@ -1,6 +1,6 @@
-"""Each process loads only what it uses: numba (about 90 MB resident) in the learner and
-planner alone, and the router not even numpy. Checked in a fresh interpreter each, since
-this test run has long since imported everything."""
+"""Each process loads only what it uses: numba (about 120 MB resident) only in a learner or
+planner that runs a kernel not compiled ahead of time, and the router not even numpy.
+Checked in a fresh interpreter each, since this test run has long since imported everything."""
 
 from __future__ import annotations
 
@@ -48,10 +48,17 @@ def test_a_grid_loads_numba_only_when_it_interpolates() -> None:
     assert "numba" in loaded_after(interpolating)
 
 
-def test_the_learner_and_planner_load_numba() -> None:
-    # The other side of the split: the texplore learner's trees and the planners are jitted.
-    assert "numba" in loaded_after("import services.learner.texplore.c45")
-    assert "numba" in loaded_after("import services.planner.vi_core")
+def test_the_learner_and_planner_load_numba_only_for_a_kernel_the_jit_runs() -> None:
+    # Importing the jitted modules costs no numba (shared/kernels.py); the first kernel run
+    # by numba's JIT loads it.
+    assert "numba" not in loaded_after("import services.learner.texplore.c45")
+    assert "numba" not in loaded_after("import services.planner.vi_core\n"
+                                       "import services.planner.uct")
+    jitted = ("import os\nos.environ['RTMBA_KERNELS'] = 'jit'\n"
+              "import numpy as np\n"
+              "from services.learner.texplore.c45 import gain_ratio\n"
+              "assert gain_ratio(np.array([2, 0]), np.array([0, 2])) == 1.0")
+    assert "numba" in loaded_after(jitted)
 
 
 def modules_after(code: str, names: tuple[str, ...]) -> set[str]:

@@ -26,8 +26,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
+
+from shared.kernels import kernel
 
 GT = 0  # test ``x[feature] > threshold``
 EQ = 1  # test ``x[feature] == threshold``
@@ -41,7 +42,7 @@ _NO_ROWS = np.empty(0, dtype=np.int64)  # an inner node's idx (its rows are its 
 # -- jitted core ----------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@kernel
 def _uniform(rng):
     """splitmix64 step on ``rng[0]``; a float in [0, 1)."""
     s = rng[0] + np.uint64(0x9E3779B97F4A7C15)
@@ -53,7 +54,7 @@ def _uniform(rng):
     return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-@nb.njit(cache=True)
+@kernel
 def _entropy(counts, n):
     if n <= 0:
         return 0.0
@@ -65,7 +66,7 @@ def _entropy(counts, n):
     return h
 
 
-@nb.njit(cache=True)
+@kernel
 def gain_ratio(true_counts, false_counts):
     """C4.5 gain ratio of a binary split given each side's class counts."""
     na = true_counts.sum()
@@ -80,7 +81,7 @@ def gain_ratio(true_counts, false_counts):
     return gain / split_info
 
 
-@nb.njit(cache=True)
+@kernel
 def _best_split(x, y, idx, lo, hi, n_classes, skip_prob, min_gain_ratio, rng, prefer_from):
     """Best test for rows ``idx[lo:hi]``: (feature, kind, threshold, ratio); feature -1 = leaf.
     Inputs from ``prefer_from`` on (< 0: none) win exact ties against the others."""
@@ -144,13 +145,13 @@ def _best_split(x, y, idx, lo, hi, n_classes, skip_prob, min_gain_ratio, rng, pr
     return bf, bk, bt, best
 
 
-@nb.njit(cache=True)
+@kernel
 def best_split_rows(x, y, idx, n_classes, skip_prob, min_gain_ratio, rng, prefer_from):
     return _best_split(x, y, idx, 0, idx.size, n_classes, skip_prob, min_gain_ratio, rng,
                        prefer_from)
 
 
-@nb.njit(cache=True)
+@kernel
 def build_subtree(x, y, idx, n_classes, skip_prob, min_gain_ratio, rng, root_split,
                   prefer_from):
     """Grow a subtree over ``idx`` (its root's split given by ``root_split`` when its
