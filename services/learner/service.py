@@ -1,10 +1,14 @@
 """Learner service: absorbs experiences in batches, publishes versioned model snapshots.
 
-It never falls behind: each update absorbs everything that arrived since the last one.
+Each update absorbs what arrived since the last one, up to about TAKE_AT_MOST experiences.
 It never loses an experience: it keeps, per actor, the highest seq learned with no gap
 before it; anything after a gap waits while the missing range is fetched from that
-actor's experience log. Learned experiences are checkpointed to the run directory, and a
-restarted learner replays them, then asks the actors for what it missed meanwhile.
+actor's experience log. Its memory stays flat however far it falls behind: it holds at
+most INBOX_AT_MOST_BYTES of batches and AHEAD_AT_MOST experiences per actor past the
+newest it learned, drops the rest where it arrives (``inbox_dropped``, ``deferred``) and
+reads them back from the actors' logs, in order, as it catches up. Learned experiences are
+checkpointed to the run directory, and a restarted learner replays them, then asks the
+actors for what it missed meanwhile.
 """
 
 from __future__ import annotations
@@ -39,6 +43,11 @@ GAP_RETRY_S = 0.5
 # The most experiences one update takes from the inbox: a learner far behind learns its
 # backlog in steps (publishing a model after each) and decodes only what it learns next.
 TAKE_AT_MOST = 1000
+# What a learner behind its actors holds, at most: batches still encoded (about 220 bytes an
+# experience on Taxi) and experiences decoded past each actor's newest learned one. The
+# actors' logs keep everything, so what is dropped beyond is read back later.
+INBOX_AT_MOST_BYTES = 2**20  # a burst of some 4,000 Taxi experiences
+AHEAD_AT_MOST = 2 * TAKE_AT_MOST
 TOUCHED_EVERY_S = 0.2
 
 
@@ -52,7 +61,10 @@ class LearnerService:
         # Experience batches as they arrived, still encoded: a learner that falls behind
         # holds its backlog at about 220 bytes an experience, not 1.5 KB decoded.
         self._queue: deque[tuple[bytes, str]] = deque()
+        self._queued_bytes = 0
         self._qlock = threading.Lock()
+        # Actors some of whose experiences were dropped: read from their logs in order.
+        self._behind: set[str] = set()
         self._wake = threading.Event()
         self.contiguous: dict[str, int] = defaultdict(lambda: -1)
         self.pending: dict[str, dict[int, Experience]] = defaultdict(dict)
@@ -178,7 +190,14 @@ class LearnerService:
 
     def _on_experiences(self, payload: bytes, key: str) -> None:
         with self._qlock:
+            if self._queued_bytes + len(payload) > INBOX_AT_MOST_BYTES:
+                self.rt.metrics.inc("inbox_dropped")
+                actor = key.rsplit("/", 1)[-1]
+                if actor in self.contiguous:  # a known actor: read it back from its log
+                    self._behind.add(actor)
+                return
             self._queue.append((payload, key))
+            self._queued_bytes += len(payload)
         self._wake.set()
 
     def _arrived(self) -> list[Experience]:
@@ -191,6 +210,10 @@ class LearnerService:
                 if not self._queue:
                     break
                 payload, key = self._queue.popleft()
+                self._queued_bytes -= len(payload)
+            if key.rsplit("/", 1)[-1] in self._behind:  # read from its log in order instead
+                self.rt.metrics.inc("deferred_batches")
+                continue
             batch = self.rt.bus.accept(payload, key, ExperienceBatch, self._batch_check)
             if batch is not None:
                 out.extend(batch.experiences)
@@ -203,10 +226,15 @@ class LearnerService:
 
     def _collect(self) -> list[tuple[Experience, str, int]]:
         for exp in self._arrived():
-            if exp.seq <= self.contiguous[exp.actor_id] or exp.seq in self.pending[exp.actor_id]:
+            actor = exp.actor_id
+            if exp.seq <= self.contiguous[actor] or exp.seq in self.pending[actor]:
                 self.rt.metrics.inc("rejected.duplicate")
                 continue
-            self.pending[exp.actor_id][exp.seq] = exp
+            if exp.seq > self.contiguous[actor] + AHEAD_AT_MOST:
+                self.rt.metrics.inc("deferred")  # held by the actor's log until we get there
+                self._behind.add(actor)
+                continue
+            self.pending[actor][exp.seq] = exp
         ready = []
         for actor, waiting in self.pending.items():
             nxt = self.contiguous[actor] + 1
@@ -216,22 +244,33 @@ class LearnerService:
             self.contiguous[actor] = nxt - 1
             if waiting:
                 self._ask_for_gap(actor, nxt, min(waiting) - 1)
+        for actor in list(self._behind):
+            if not self.pending[actor]:  # else its gap's query reads on
+                nxt = self.contiguous[actor] + 1
+                got = self._ask_for_gap(actor, nxt, nxt + AHEAD_AT_MOST - 1)
+                if got is not None and got < AHEAD_AT_MOST:
+                    self._behind.discard(actor)  # its log holds no more: live batches again
         return ready
 
-    def _ask_for_gap(self, actor: str, first: int, last: int) -> None:
+    def _ask_for_gap(self, actor: str, first: int, last: int) -> int | None:
+        """Ask ``actor``'s log for its experiences ``first``..``last``; how many came (None:
+        asked too recently)."""
         now = time.monotonic()
         if now - self._gap_asked.get(actor, 0.0) < GAP_RETRY_S:
-            return
+            return None
         self._gap_asked[actor] = now
         self.rt.metrics.inc("gap_queries")
         selector = f"{self.rt.bus.keys.experience_log(actor)}?from={first};to={last}"
         check = experience_check(self.spec)
+        got = 0
         for batch in self.rt.bus.get(selector, ExperienceBatch, timeout_s=2.0):
             for exp in batch.experiences:
-                if exp.actor_id == actor and check(exp) is None:
+                if exp.actor_id == actor and check(exp) is None and first <= exp.seq <= last:
                     self.pending[actor].setdefault(exp.seq, exp)
                     self.rt.metrics.inc("gap_recovered")
+                    got += 1
         self._wake.set()
+        return got
 
     def _ask_for_missed(self) -> None:
         """After a restart: everything each known actor logged past our checkpoint."""
