@@ -62,6 +62,7 @@ def main() -> int:
         p.error("--window must be 1 to --steps")
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {}
+    cumulatives_by_size: dict[int, list[list[float]]] = {}
     lines = []
     for n in sizes:
         walls, cumulatives = [], []
@@ -84,6 +85,7 @@ def main() -> int:
             cumulatives.append(cumulative)
             for i, (w, c) in enumerate(zip(per_window, cumulative, strict=True)):
                 lines.append([n, seed, (i + 1) * args.window, w, c])
+        cumulatives_by_size[n] = cumulatives
         mean_cum = [statistics.fmean(c[i] for c in cumulatives)
                     for i in range(len(cumulatives[0]))]
         results[str(n)] = {"wall_s": walls, "mean_wall_s": round(statistics.fmean(walls), 1),
@@ -92,6 +94,7 @@ def main() -> int:
     base = results[str(sizes[0])]["mean_wall_s"]
     for r in results.values():
         r["wall_ratio"] = round(r["mean_wall_s"] / base, 3)
+    _compare(results, sizes, cumulatives_by_size)
     with (args.out / "fleet_curves.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["actors", "seed", "experiences", "window_reward", "cumulative_reward"])
@@ -101,6 +104,25 @@ def main() -> int:
                       "mode": f"budgeted K {args.rollouts}" if args.rollouts else "10 Hz",
                       "window": args.window, "seeds": seeds, "by_actors": results}, indent=2))
     return 0
+
+
+def _compare(results: dict[str, Any], sizes: list[int],
+             cumulatives: dict[int, list[list[float]]]) -> None:
+    """Each fleet against the first size, window by window: the difference of the mean
+    cumulative rewards and Welch's t-test over seeds (``p_vs_first``; needs 2 seeds each)."""
+    from scipy.stats import ttest_ind
+
+    first = cumulatives[sizes[0]]
+    for n in sizes[1:]:
+        other = cumulatives[n]
+        diffs, ps = [], []
+        for i in range(len(first[0])):
+            a, b = [c[i] for c in first], [c[i] for c in other]
+            diffs.append(round(statistics.fmean(b) - statistics.fmean(a), 1))
+            ps.append(round(float(ttest_ind(b, a, equal_var=False).pvalue), 3)
+                      if len(a) > 1 and len(b) > 1 else None)
+        results[str(n)]["difference_vs_first"] = diffs
+        results[str(n)]["p_vs_first"] = ps
 
 
 def _plot(args: argparse.Namespace, sizes: list[int], results: dict[str, Any]) -> None:
