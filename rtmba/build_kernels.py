@@ -40,6 +40,10 @@ def argument_spec(t: Any) -> dict[str, Any] | None:
     from numba.core import types
     from numba.np.numpy_support import as_dtype
 
+    if isinstance(t, types.Literal):
+        # Compiled for one value (numba types a jitted caller's constant argument so): the
+        # check sees only the kind, so another value would run the wrong code.
+        return None
     if isinstance(t, types.Array):
         return {"t": "array", "dtype": as_dtype(t.dtype).str, "ndim": t.ndim,
                 "layout": t.layout, "mutable": bool(t.mutable)}

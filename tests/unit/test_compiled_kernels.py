@@ -121,3 +121,18 @@ def test_no_compiled_kernel_draws_from_numbas_generator() -> None:
         fn = getattr(importlib.import_module(module), name)
         code = getattr(fn, "py_func", fn).__code__
         assert "random" not in code.co_names, key
+
+
+def test_a_signature_for_one_value_is_not_compiled() -> None:
+    # numba types a jitted caller's constant argument as a literal; compiled for that one
+    # value, the kernel would be wrong for any other, which the argument check cannot see.
+    from numba.core import types
+
+    from rtmba.build_kernels import argument_spec
+
+    assert argument_spec(types.IntegerLiteral(0)) is None
+    assert argument_spec(types.BooleanLiteral(True)) is None
+    assert argument_spec(types.Tuple([types.int64, types.IntegerLiteral(2)])) is None
+    assert argument_spec(types.int64) == {"t": "int"}
+    assert argument_spec(types.float64[:, ::1]) == {"t": "array", "dtype": "<f8", "ndim": 2,
+                                                    "layout": "C", "mutable": True}
