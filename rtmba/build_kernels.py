@@ -70,10 +70,11 @@ def draws_random(k: kernels.Kernel, seen: set[str] | None = None) -> bool:
     code = k.py_func.__code__
     if "random" in code.co_names:
         return True
-    by_name = {c.py_func.__name__: c for c in kernels.registered()
-               if c.py_func.__globals__ is k.py_func.__globals__
-               or c.py_func.__name__ in k.py_func.__globals__}
-    return any(draws_random(by_name[n], seen) for n in code.co_names if n in by_name)
+    by_func = {c.py_func: c for c in kernels.registered()}
+    # A callee is a global the kernel names: a kernel, or the dispatcher standing in for one.
+    callees = (by_func.get(getattr(k.py_func.__globals__.get(n), "py_func", None))
+               for n in code.co_names)
+    return any(c is not None and draws_random(c, seen) for c in callees)
 
 
 def _repo_imports(module: str) -> set[str]:

@@ -98,10 +98,6 @@ def registered() -> list[Kernel]:
     return list(_kernels)
 
 
-def jit_is_live() -> bool:
-    return _jit_live
-
-
 def _go_jit() -> None:
     """Import numba, give every kernel its dispatcher, and put the dispatchers in place of
     the kernels in every loaded module of this project (numba compiles a kernel's callees
@@ -114,13 +110,12 @@ def _go_jit() -> None:
 
         for k in _kernels:
             k.dispatcher = numba.njit(cache=True, **k.options)(k.py_func)
-        by_id = {id(k): k for k in _kernels}
         for name, module in list(sys.modules.items()):
             if module is None or name.split(".")[0] not in PACKAGES:
                 continue
             space = getattr(module, "__dict__", {})
             for attr, value in list(space.items()):
-                if isinstance(value, Kernel) and id(value) in by_id:
+                if isinstance(value, Kernel):
                     space[attr] = value.dispatcher
         _jit_live = True
 
