@@ -189,14 +189,17 @@ class Bus:
         self.subscribe_encoded(key, lambda payload, _sample_key: handler(payload))
 
     def queryable(self, key: str,
-                  handler: Callable[[dict[str, str]], Sequence[Message]]) -> None:
-        """``handler(parameters)`` returns the messages to reply with."""
+                  handler: Callable[[dict[str, str]], Sequence[Message | dict[str, Any]]]
+                  ) -> None:
+        """``handler(parameters)`` returns the messages to reply with (or their wire
+        forms)."""
 
         def on_query(query: zenoh.Query) -> None:
             try:
                 params = dict(parse_qsl(str(query.parameters).replace(";", "&")))
                 for msg in handler(params):
-                    query.reply(query.key_expr, encode(msg.model_dump()))
+                    query.reply(query.key_expr,
+                                encode(msg if isinstance(msg, dict) else msg.model_dump()))
             except Exception as exc:  # noqa: BLE001
                 self.metrics.inc("query_errors")
                 self._ratelog.warning("query error", f"{type(exc).__name__}: {exc}")
@@ -266,10 +269,11 @@ class Publisher:
         self._pub = pub
         self._metrics = metrics
 
-    def put(self, msg: Message) -> None:
+    def put(self, msg: Message | dict[str, Any]) -> None:
+        """A message, or its wire form already built (``shared.messages.*_wire``)."""
         started = time.perf_counter()
         try:
-            self._pub.put(encode(msg.model_dump()))
+            self._pub.put(encode(msg if isinstance(msg, dict) else msg.model_dump()))
             self._metrics.observe("put_ms", (time.perf_counter() - started) * 1e3)
         except zenoh.ZError:
             # The bus is down (router restarting); the caller's own logic recovers.

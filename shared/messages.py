@@ -178,6 +178,34 @@ class ExperienceBatch(Message):
     experiences: list[Experience] = Field(max_length=100_000)
 
 
+# The fields an Experience fills in when a record leaves them out, as model_dump gives them.
+_EXPERIENCE_DEFAULTS: dict[str, Any] = {
+    name: field.get_default(call_default_factory=True)
+    for name, field in Experience.model_fields.items() if not field.is_required()
+}
+_EXPERIENCE_FIELDS = frozenset(Experience.model_fields)
+
+
+def experience_batch_wire(run: str, source: str, actor_id: str, env_id: str,
+                          records: list[dict[str, Any]]) -> dict[str, Any]:
+    """An ExperienceBatch of an actor's own log records in its wire form: what
+    ``ExperienceBatch(...).model_dump()`` gives, without a model built and dumped per
+    experience (2,000 of them, a range reply, hold the actor's interpreter for tens of
+    milliseconds that way, a tenth of it this way). The records were made by the actor
+    from validated observations and the receiver validates the batch; a record with a
+    field no Experience has is refused here (ValueError)."""
+    experiences = []
+    for record in records:
+        if not _EXPERIENCE_FIELDS.issuperset(record):
+            unknown = sorted(set(record) - _EXPERIENCE_FIELDS)
+            raise ValueError(f"not an experience record: fields {unknown}")
+        experiences.append({**_EXPERIENCE_DEFAULTS, **record, "v": SCHEMA_VERSION,
+                            "kind": Experience.KIND, "run": run, "actor_id": actor_id,
+                            "env_id": env_id})
+    return {"v": SCHEMA_VERSION, "kind": ExperienceBatch.KIND, "run": run, "source": source,
+            "experiences": experiences}
+
+
 class ModelSnapshot(Message):
     """A learner's model. ``model`` is None when it did not change since ``version``;
     the message then only reports progress (``experience_seq``)."""

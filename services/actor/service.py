@@ -15,7 +15,7 @@ from shared.bus import Rejected, parse_message
 from shared.codec import encode
 from shared.config import ActorConfig, BusConfig
 from shared.experience_log import ExperienceLog
-from shared.messages import Experience, ExperienceBatch, Observation, Policy
+from shared.messages import Observation, Policy, experience_batch_wire
 from shared.service import ServiceRuntime, fetch_description
 from shared.validation import observation_check, policy_check
 
@@ -76,8 +76,7 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
         exp_pub = rt.bus.publisher(keys.experience(cfg.id))
 
         def publish_experiences(records: list[dict[str, Any]]) -> None:
-            exp_pub.put(ExperienceBatch(run=run, source=cfg.id, experiences=[
-                Experience(run=run, actor_id=cfg.id, env_id=cfg.env_id, **r) for r in records]))
+            exp_pub.put(experience_batch_wire(run, cfg.id, cfg.id, cfg.env_id, records))
             rt.metrics.inc("experience_messages")
             rt.metrics.inc("experiences_sent", len(records))
 
@@ -95,12 +94,12 @@ def serve(cfg: ActorConfig, run: str, bus: BusConfig, run_dir: str | None) -> No
                          check=observation_check(spec))
         rt.bus.subscribe(keys.any("policy"), Policy, loop.on_policy, check=policy_check(spec))
 
-        def answer_range(params: dict[str, str]) -> list[ExperienceBatch]:
+        def answer_range(params: dict[str, str]) -> list[dict[str, Any]]:
             first = int(params.get("from", "0"))
             last = int(params.get("to", str(log.next_seq - 1)))
             records = log.range(first, last, limit=RANGE_REPLY_LIMIT)
-            return [ExperienceBatch(run=run, source=cfg.id, experiences=[
-                Experience(run=run, actor_id=cfg.id, env_id=cfg.env_id, **r) for r in records])]
+            # Its wire form directly: this runs on a bus thread beside the actor's ticks.
+            return [experience_batch_wire(run, cfg.id, cfg.id, cfg.env_id, records)]
 
         rt.bus.queryable(keys.experience_log(cfg.id), answer_range)
 

@@ -110,3 +110,35 @@ def test_random_bytes_never_escape_as_other_errors(payload: bytes) -> None:
         parse_message(payload, Observation, "r1", observation_check(SPEC))
     except Rejected:
         pass
+
+
+def _records(n: int) -> list[dict]:
+    """Records as the actor's loop makes them from validated observations."""
+    rng = np.random.default_rng(5)
+    return [{"seq": i, "episode": i // 40, "step": i % 40,
+             "s": [float(x) for x in rng.integers(0, 5, 7)], "a": int(rng.integers(6)),
+             "r": float(rng.choice([-1.0, -10.0, 20.0])),
+             "s2": [float(x) for x in rng.integers(0, 5, 7)], "terminal": bool(i % 40 == 39),
+             "truncated": False, "model_version": i - 1, "obs_seq": i + 1} for i in range(n)]
+
+
+def test_an_experience_batch_built_in_wire_form_is_the_models_dump() -> None:
+    from shared.messages import Experience, ExperienceBatch, experience_batch_wire
+
+    records = _records(300)
+    wire = experience_batch_wire("r1", "actor0", "actor0", "env0", records)
+    model = ExperienceBatch(run="r1", source="actor0", experiences=[
+        Experience(run="r1", actor_id="actor0", env_id="env0", **r) for r in records])
+    assert wire == model.model_dump()
+    assert decode(encode(wire)) == decode(encode(model.model_dump()))
+    parsed = parse_message(encode(wire), ExperienceBatch, "r1")
+    assert [e.seq for e in parsed.experiences] == list(range(300))
+    assert parsed.experiences[7].s == records[7]["s"]
+
+
+def test_a_record_with_a_field_no_experience_has_is_refused() -> None:
+    from shared.messages import experience_batch_wire
+
+    bad = [{**_records(1)[0], "reward": 1.0}]
+    with pytest.raises(ValueError, match="reward"):
+        experience_batch_wire("r1", "actor0", "actor0", "env0", bad)
