@@ -7,10 +7,15 @@ already in ``--out``, and compares the learning curves against the fleet's total
 experience: the reward of the episodes finished within each window of ``--window``
 experiences (episodes.csv's ``total_steps`` counts the whole fleet's), and the cumulative
 reward at each window's end. Writes ``OUT/fleet_curves.csv`` and
-``OUT/fleet_curves.png`` and prints one JSON object: per N the wall time per seed and its
-mean, the ratio to one actor's, and the mean cumulative reward at each window.
+``OUT/fleet_curves.png`` (both curves) and prints one JSON object: per N the wall time per
+seed and its mean, the ratio to one actor's, the mean reward of each window and the mean
+cumulative reward at each window's end, and against the first N both curves' differences
+with Welch's t-test over seeds and ``level_from``, the experiences from which on no window
+is significantly below the first N's. ``--from-csv`` recomputes all but the wall times from
+an earlier run's CSV.
 
     python benchmarks/fleet_curves.py --actors 1,4 --seeds 1,2,3 --steps 3000 --out runs/fleet
+    python benchmarks/fleet_curves.py --from-csv runs/fleet/fleet_curves.csv --out runs/again
 """
 
 from __future__ import annotations
@@ -54,18 +59,71 @@ def main() -> int:
     p.add_argument("--window", type=int, default=500)
     p.add_argument("--rollouts", type=int, default=None,
                    help="budgeted mode with K rollouts (default: real time at 10 Hz)")
+    p.add_argument("--from-csv", type=Path, default=None, metavar="CSV",
+                   help="compare the curves of an earlier fleet_curves.csv instead of running "
+                        "(its sizes, seeds, windows; no wall times)")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args()
-    sizes = [int(x) for x in args.actors.split(",")]
-    seeds = [int(x) for x in args.seeds.split(",")]
     if args.window < 1 or args.steps < args.window:
         p.error("--window must be 1 to --steps")
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.from_csv is not None:
+        if not args.from_csv.is_file():
+            p.error(f"--from-csv {args.from_csv}: no such file")
+        curves, walls = _read_csv(args.from_csv), {}
+        first = next(iter(next(iter(curves.values())).values()))
+        args.window, args.steps = int(first[0][0]), int(first[-1][0])
+    else:
+        sizes = [int(x) for x in args.actors.split(",")]
+        seeds = [int(x) for x in args.seeds.split(",")]
+        ran = _run_all(args, sizes, seeds)
+        if ran is None:
+            return 1
+        curves, walls = ran
+    sizes = list(curves)
+    seeds = sorted({seed for by_seed in curves.values() for seed in by_seed})
     results: dict[str, Any] = {}
-    cumulatives_by_size: dict[int, list[list[float]]] = {}
-    lines = []
     for n in sizes:
-        walls, cumulatives = [], []
+        per_seed = list(curves[n].values())
+        r: dict[str, Any] = {
+            "window_reward": [round(statistics.fmean(c[i][1] for c in per_seed), 1)
+                              for i in range(len(per_seed[0]))],
+            "cumulative_reward": [round(statistics.fmean(c[i][2] for c in per_seed), 1)
+                                  for i in range(len(per_seed[0]))],
+            "final_cumulative_per_seed": [round(c[-1][2], 1) for c in per_seed]}
+        if n in walls:
+            r["wall_s"] = walls[n]
+            r["mean_wall_s"] = round(statistics.fmean(walls[n]), 1)
+        results[str(n)] = r
+    if walls:
+        base = results[str(sizes[0])]["mean_wall_s"]
+        for r in results.values():
+            r["wall_ratio"] = round(r["mean_wall_s"] / base, 3)
+    _compare(results, sizes, curves, args.window)
+    with (args.out / "fleet_curves.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["actors", "seed", "experiences", "window_reward", "cumulative_reward"])
+        for n in sizes:
+            for seed, c in curves[n].items():
+                w.writerows([n, seed, *point] for point in c)
+    _plot(args, sizes, results)
+    print(json.dumps({"env": args.env, "agent": args.agent, "steps": args.steps,
+                      "mode": "from " + str(args.from_csv) if args.from_csv else
+                      f"budgeted K {args.rollouts}" if args.rollouts else "10 Hz",
+                      "window": args.window, "seeds": seeds, "by_actors": results}, indent=2))
+    return 0
+
+
+Curve = list[tuple[int, float, float]]  # (experiences at the window's end, window, cumulative)
+
+
+def _run_all(args: argparse.Namespace, sizes: list[int], seeds: list[int]
+             ) -> tuple[dict[int, dict[int, Curve]], dict[int, list[float]]] | None:
+    """Each size and seed's curve, running ``rtmba run`` where ``--out`` has no run yet."""
+    curves: dict[int, dict[int, Curve]] = {}
+    walls: dict[int, list[float]] = {}
+    for n in sizes:
+        curves[n], walls[n] = {}, []
         for seed in seeds:
             run_dir = args.out / f"n{n}-s{seed}"
             if not (run_dir / "metrics.json").exists():
@@ -78,69 +136,84 @@ def main() -> int:
                 if code != 0:
                     print(f"rtmba run failed for N={n} seed {seed}; see "
                           f"{args.out / f'n{n}-s{seed}.log'}", file=sys.stderr)
-                    return 1
+                    return None
             metrics = json.loads((run_dir / "metrics.json").read_text())
-            walls.append(float(metrics["run"]["wall_s"]))
+            walls[n].append(float(metrics["run"]["wall_s"]))
             per_window, cumulative = curve(run_dir, args.steps, args.window)
-            cumulatives.append(cumulative)
-            for i, (w, c) in enumerate(zip(per_window, cumulative, strict=True)):
-                lines.append([n, seed, (i + 1) * args.window, w, c])
-        cumulatives_by_size[n] = cumulatives
-        mean_cum = [statistics.fmean(c[i] for c in cumulatives)
-                    for i in range(len(cumulatives[0]))]
-        results[str(n)] = {"wall_s": walls, "mean_wall_s": round(statistics.fmean(walls), 1),
-                           "cumulative_reward": [round(x, 1) for x in mean_cum],
-                           "final_cumulative_per_seed": [round(c[-1], 1) for c in cumulatives]}
-    base = results[str(sizes[0])]["mean_wall_s"]
-    for r in results.values():
-        r["wall_ratio"] = round(r["mean_wall_s"] / base, 3)
-    _compare(results, sizes, cumulatives_by_size)
-    with (args.out / "fleet_curves.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["actors", "seed", "experiences", "window_reward", "cumulative_reward"])
-        w.writerows(lines)
-    _plot(args, sizes, results)
-    print(json.dumps({"env": args.env, "agent": args.agent, "steps": args.steps,
-                      "mode": f"budgeted K {args.rollouts}" if args.rollouts else "10 Hz",
-                      "window": args.window, "seeds": seeds, "by_actors": results}, indent=2))
-    return 0
+            curves[n][seed] = [((i + 1) * args.window, w, c)
+                               for i, (w, c) in enumerate(zip(per_window, cumulative,
+                                                              strict=True))]
+    return curves, walls
+
+
+def _read_csv(path: Path) -> dict[int, dict[int, Curve]]:
+    curves: dict[int, dict[int, Curve]] = {}
+    with path.open() as fh:
+        for row in csv.DictReader(fh):
+            curves.setdefault(int(row["actors"]), {}).setdefault(int(row["seed"]), []).append(
+                (int(row["experiences"]), float(row["window_reward"]),
+                 float(row["cumulative_reward"])))
+    if not curves:
+        raise SystemExit(f"{path}: no rows")
+    return curves
 
 
 def _compare(results: dict[str, Any], sizes: list[int],
-             cumulatives: dict[int, list[list[float]]]) -> None:
-    """Each fleet against the first size, window by window: the difference of the mean
-    cumulative rewards and Welch's t-test over seeds (``p_vs_first``; needs 2 seeds each)."""
+             curves: dict[int, dict[int, Curve]], window: int) -> None:
+    """Each fleet against the first size, window by window, on both curves: the difference
+    of the means over seeds and Welch's t-test (``p_vs_first`` on the cumulative reward,
+    ``window_p_vs_first`` on each window's own; needs 2 seeds each). ``level_from``: the
+    experiences from which on no window of the fleet is below the first size's with
+    p < 0.05 (the fleet's learning curve has reached the first's)."""
     from scipy.stats import ttest_ind
 
-    first = cumulatives[sizes[0]]
+    def welch(a: list[float], b: list[float]) -> float | None:
+        if len(a) < 2 or len(b) < 2:
+            return None
+        return round(float(ttest_ind(b, a, equal_var=False).pvalue), 3)
+
+    first = list(curves[sizes[0]].values())
     for n in sizes[1:]:
-        other = cumulatives[n]
-        diffs, ps = [], []
-        for i in range(len(first[0])):
-            a, b = [c[i] for c in first], [c[i] for c in other]
-            diffs.append(round(statistics.fmean(b) - statistics.fmean(a), 1))
-            ps.append(round(float(ttest_ind(b, a, equal_var=False).pvalue), 3)
-                      if len(a) > 1 and len(b) > 1 else None)
-        results[str(n)]["difference_vs_first"] = diffs
-        results[str(n)]["p_vs_first"] = ps
+        other = list(curves[n].values())
+        out = results[str(n)]
+        for column, diff_key, p_key in ((2, "difference_vs_first", "p_vs_first"),
+                                        (1, "window_difference_vs_first",
+                                         "window_p_vs_first")):
+            diffs, ps = [], []
+            for i in range(len(first[0])):
+                a, b = [c[i][column] for c in first], [c[i][column] for c in other]
+                diffs.append(round(statistics.fmean(b) - statistics.fmean(a), 1))
+                ps.append(welch(a, b))
+            out[diff_key], out[p_key] = diffs, ps
+        below = [d < 0 and p is not None and p < 0.05
+                 for d, p in zip(out["window_difference_vs_first"], out["window_p_vs_first"],
+                                 strict=True)]
+        last_below = max((i for i, b in enumerate(below) if b), default=-1)
+        out["level_from"] = last_below * window + window if last_below >= 0 else 0
 
 
 def _plot(args: argparse.Namespace, sizes: list[int], results: dict[str, Any]) -> None:
+    """Two panels: the learning curve (each window's reward) and the cumulative reward."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, (by_window, total) = plt.subplots(1, 2, figsize=(11, 4.2))
     xs = [(i + 1) * args.window for i in range(args.steps // args.window)]
     for n in sizes:
         r = results[str(n)]
-        ax.plot(xs, r["cumulative_reward"], marker="o",
-                label=f"{n} actor{'s' if n > 1 else ''} ({r['mean_wall_s']:.0f} s)")
-    ax.set_xlabel("experiences, whole fleet")
-    ax.set_ylabel("cumulative reward (mean over seeds)")
-    ax.set_title(f"{args.agent} on {args.env}: a fleet against one actor")
-    ax.legend()
+        label = f"{n} actor{'s' if n > 1 else ''}"
+        if "mean_wall_s" in r:
+            label += f" ({r['mean_wall_s']:.0f} s)"
+        by_window.plot(xs, r["window_reward"], marker="o", label=label)
+        total.plot(xs, r["cumulative_reward"], marker="o", label=label)
+    by_window.set_ylabel(f"reward of the episodes ended in each {args.window} experiences")
+    total.set_ylabel("cumulative reward")
+    for ax in (by_window, total):
+        ax.set_xlabel("experiences, whole fleet (mean over seeds)")
+        ax.legend()
+    fig.suptitle(f"{args.agent} on {args.env}: a fleet against one actor")
     fig.tight_layout()
     fig.savefig(args.out / "fleet_curves.png", dpi=120)
 
