@@ -32,6 +32,10 @@ from shared.experience_log import ExperienceLog
 from shared.messages import Action, Observation, Policy
 from shared.metrics import Metrics
 
+# Budgeted, root-parallel: a planner silent this long, and missing from the current root's
+# search, is taken as gone (a live one reports every root it searches, well within this).
+PLANNER_GONE_AFTER_S = 2.0
+
 
 class ActorLoop:
     def __init__(self, cfg: ActorConfig, run: str, num_actions: int, log: ExperienceLog,
@@ -246,10 +250,26 @@ class ActorLoop:
     def _ready(self, obs: Observation, row: Row | None) -> bool:
         if row is None or row.origin.learned_from(self.cfg.id) < self.last_experience_seq:
             return False
+        if row.complete:
+            return True
         budget = self.cfg.rollouts or 1
         # A planner serving a fleet names the env of the root it planned from.
-        own_root = row.root_seq == obs.seq and row.root_env in ("", self.cfg.env_id)
-        return row.complete or (own_root and row.rollouts >= budget)
+        if not (row.root_seq == obs.seq and row.root_env in ("", self.cfg.env_id)):
+            return False
+        if row.rollouts >= budget:
+            return True
+        # Root-parallel planners each search a share of the budget. One that has not been
+        # heard for a while, not even for this root, is taken as gone (until it is heard
+        # again): the budget shrinks to the shares of those that searched the root,
+        # instead of every step waiting out budget_timeout_s for it.
+        known = self.table.planners()
+        present = self.table.root_parts(obs.state)
+        missing = known - present
+        if (present and missing and self.table.silent(missing, PLANNER_GONE_AFTER_S)
+                and row.rollouts * len(known) >= budget * len(present)):
+            self.metrics.inc("budget_of_planners_heard")
+            return True
+        return False
 
     def run_budgeted(self) -> None:
         while not self.stop.is_set():

@@ -115,6 +115,7 @@ class PolicyTable:
         self.newest_version = -1
         self.received_at = 0.0
         self._newest_live: dict[str, int] = {}  # per planner
+        self._heard_at: dict[str, float] = {}  # per planner: its last live message
         self.stale_replies = 0
         self.grid: GridValues | None = None
         # Per state, each planner's newest row from the newest root searched (once two
@@ -152,6 +153,7 @@ class PolicyTable:
             return
         if not backfill:
             self._newest_live[msg.planner_id] = msg.version
+            self._heard_at[msg.planner_id] = now
         if msg.full or len(self.rows) + len(fresh) > self.max_rows:
             self.parts = {}
             self.rows = fresh  # one assignment: a reader sees the old or the new table
@@ -198,6 +200,7 @@ class PolicyTable:
             return
         if not backfill:
             self._newest_live[msg.planner_id] = msg.version
+            self._heard_at[msg.planner_id] = now
         grid = GridValues(Grid.from_dict(msg.grid or {}), np.asarray(msg.q, dtype=np.float64),
                           origin)
         if self.grid is None:
@@ -209,6 +212,26 @@ class PolicyTable:
         self.grid = grid
         self.newest_version = max(self.newest_version, msg.version)
         self.received_at = now
+
+    def root_parts(self, state: np.ndarray | list[float]) -> set[str]:
+        """The planners whose searches of one root a state's row combines (root-parallel),
+        or the one planner the row came from."""
+        key = state_key(state)
+        row = self.rows.get(key)
+        if row is None:
+            return set()
+        root = (row.origin.root_env, row.origin.root_seq)
+        parts = self.parts.get(key) or {row.origin.planner_id: row}
+        return {p for p, r in parts.items() if (r.origin.root_env, r.origin.root_seq) == root}
+
+    def planners(self) -> set[str]:
+        """Every planner heard live."""
+        return set(self._heard_at)
+
+    def silent(self, planners: set[str], for_s: float, now: float | None = None) -> bool:
+        """Whether none of ``planners`` was heard live within the last ``for_s``."""
+        now = time.monotonic() if now is None else now
+        return all(now - self._heard_at.get(p, -float("inf")) > for_s for p in planners)
 
     @property
     def empty(self) -> bool:

@@ -1,0 +1,99 @@
+"""A budgeted actor with root-parallel planners: one planner gone does not make every step
+wait out the budget's timeout."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from services.actor.experience_sender import ExperienceSender
+from services.actor.loop import PLANNER_GONE_AFTER_S, ActorLoop
+from shared.config import ActorConfig
+from shared.experience_log import ExperienceLog
+from shared.messages import Action, Observation, Policy
+from shared.metrics import Metrics
+
+STATE = [1.0, 2.0]  # an env whose every step stays in one state
+
+
+def observation(seq: int, last_action: int | None) -> Observation:
+    return Observation(run="r", env_id="env0", seq=seq, episode=0, step=seq - 1, state=STATE,
+                       reward=-1.0, last_action=last_action)
+
+
+def search(planner: str, root_seq: int, rollouts: int, experience_seq: int) -> Policy:
+    return Policy(run="r", planner_id=planner, version=root_seq, model_version=1,
+                  experience_seq=experience_seq, root_seq=root_seq, root_env="env0",
+                  rollouts=rollouts, states=np.array([STATE]), q=np.array([[1.0, 0.0]]))
+
+
+def _wait_for(actions: list[Action], n: int, within_s: float) -> float:
+    started = time.monotonic()
+    while len(actions) < n and time.monotonic() - started < within_s:
+        time.sleep(0.02)
+    return time.monotonic() - started
+
+
+def test_a_silent_planner_is_taken_as_gone_and_the_heard_ones_shares_suffice(
+        tmp_path: Path) -> None:
+    metrics, stop, actions = Metrics(), threading.Event(), []
+    cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=60.0)
+    loop = ActorLoop(cfg, "r", 2, ExperienceLog(tmp_path / "log"), metrics,
+                     publish_action=actions.append,
+                     send_experience=ExperienceSender(lambda batch: None, 0.0), stop=stop)
+    thread = threading.Thread(target=loop.run_budgeted, daemon=True)
+    thread.start()
+    try:
+        # Both planners search root 1, 4 rollouts each: the budget of 8 is met at once.
+        loop.on_observation(observation(1, None))
+        loop.on_policy(search("p0", 1, 4, -1))
+        loop.on_policy(search("p1", 1, 4, -1))
+        _wait_for(actions, 1, 5.0)
+        assert len(actions) == 1 and metrics.get("budget_of_planners_heard") == 0
+        # Root 2: p0 reports its share, p1 is never heard again.
+        loop.on_observation(observation(2, actions[0].action))
+        loop.on_policy(search("p0", 2, 4, 0))
+        waited = _wait_for(actions, 2, 10.0)
+        assert len(actions) == 2, "the actor waited for the silent planner"
+        assert waited >= PLANNER_GONE_AFTER_S * 0.5  # not before p1 fell silent
+        assert metrics.get("budget_timeouts") == 0
+        assert metrics.get("budget_of_planners_heard") == 1
+        # Root 3: p1 still silent, so p0's share is the budget from the start.
+        loop.on_observation(observation(3, actions[1].action))
+        loop.on_policy(search("p0", 3, 3, 1))  # short of its share: not yet
+        time.sleep(0.3)
+        assert len(actions) == 2
+        loop.on_policy(search("p0", 3, 4, 1))
+        _wait_for(actions, 3, 5.0)
+        assert len(actions) == 3 and metrics.get("budget_timeouts") == 0
+    finally:
+        stop.set()
+        thread.join(5.0)
+
+
+def test_while_every_planner_is_heard_the_whole_budget_is_waited_for(tmp_path: Path) -> None:
+    metrics, stop, actions = Metrics(), threading.Event(), []
+    cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=60.0)
+    loop = ActorLoop(cfg, "r", 2, ExperienceLog(tmp_path / "log"), metrics,
+                     publish_action=actions.append,
+                     send_experience=ExperienceSender(lambda batch: None, 0.0), stop=stop)
+    thread = threading.Thread(target=loop.run_budgeted, daemon=True)
+    thread.start()
+    try:
+        loop.on_observation(observation(1, None))
+        loop.on_policy(search("p0", 1, 4, -1))
+        loop.on_policy(search("p1", 0, 4, -1))  # p1 heard, still on an older root
+        deadline = time.monotonic() + PLANNER_GONE_AFTER_S * 0.75
+        while time.monotonic() < deadline:
+            loop.on_policy(search("p1", 0, 4, -1))  # p1 keeps talking about root 0
+            time.sleep(0.1)
+        assert actions == []  # half the budget, and p1 alive: wait
+        loop.on_policy(search("p1", 1, 4, -1))
+        _wait_for(actions, 1, 5.0)
+        assert len(actions) == 1 and metrics.get("budget_of_planners_heard") == 0
+    finally:
+        stop.set()
+        thread.join(5.0)
