@@ -32,10 +32,6 @@ from shared.experience_log import ExperienceLog
 from shared.messages import Action, Observation, Policy
 from shared.metrics import Metrics
 
-# Budgeted, root-parallel: a planner silent this long, and missing from the current root's
-# search, is taken as gone (a live one reports every root it searches, well within this).
-PLANNER_GONE_AFTER_S = 2.0
-
 
 class ActorLoop:
     def __init__(self, cfg: ActorConfig, run: str, num_actions: int, log: ExperienceLog,
@@ -258,14 +254,16 @@ class ActorLoop:
             return False
         if row.rollouts >= budget:
             return True
-        # Root-parallel planners each search a share of the budget. One that has not been
-        # heard for a while, not even for this root, is taken as gone (until it is heard
-        # again): the budget shrinks to the shares of those that searched the root,
-        # instead of every step waiting out budget_timeout_s for it.
+        # Root-parallel planners each search a share of the budget. One silent for longer
+        # than the budget's timeout and missing from this root's search is taken as gone
+        # (until it is heard again): the budget shrinks to the shares of those that
+        # searched the root. The step it died in waits out the timeout, as before; the
+        # next ones do not, and a planner the supervisor restarts within the timeout is
+        # waited for at the full budget.
         known = self.table.planners()
         present = self.table.root_parts(obs.state)
         missing = known - present
-        if (present and missing and self.table.silent(missing, PLANNER_GONE_AFTER_S)
+        if (present and missing and self.table.silent(missing, self.cfg.budget_timeout_s)
                 and row.rollouts * len(known) >= budget * len(present)):
             self.metrics.inc("budget_of_planners_heard")
             return True

@@ -1,5 +1,5 @@
-"""A budgeted actor with root-parallel planners: one planner gone does not make every step
-wait out the budget's timeout."""
+"""A budgeted actor with root-parallel planners: one planner gone makes one step wait out
+the budget's timeout, not every step."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from services.actor.experience_sender import ExperienceSender
-from services.actor.loop import PLANNER_GONE_AFTER_S, ActorLoop
+from services.actor.loop import ActorLoop
 from shared.config import ActorConfig
 from shared.experience_log import ExperienceLog
 from shared.messages import Action, Observation, Policy
@@ -37,10 +37,9 @@ def _wait_for(actions: list[Action], n: int, within_s: float) -> float:
     return time.monotonic() - started
 
 
-def test_a_silent_planner_is_taken_as_gone_and_the_heard_ones_shares_suffice(
-        tmp_path: Path) -> None:
+def test_a_planner_silent_past_the_timeout_is_taken_as_gone(tmp_path: Path) -> None:
     metrics, stop, actions = Metrics(), threading.Event(), []
-    cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=60.0)
+    cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=1.0)
     loop = ActorLoop(cfg, "r", 2, ExperienceLog(tmp_path / "log"), metrics,
                      publish_action=actions.append,
                      send_experience=ExperienceSender(lambda batch: None, 0.0), stop=stop)
@@ -52,29 +51,33 @@ def test_a_silent_planner_is_taken_as_gone_and_the_heard_ones_shares_suffice(
         loop.on_policy(search("p0", 1, 4, -1))
         loop.on_policy(search("p1", 1, 4, -1))
         _wait_for(actions, 1, 5.0)
-        assert len(actions) == 1 and metrics.get("budget_of_planners_heard") == 0
-        # Root 2: p0 reports its share, p1 is never heard again.
+        assert len(actions) == 1 and metrics.get("budget_timeouts") == 0
+        # Root 2: p0 reports its share, p1 is never heard again: the step waits out the
+        # timeout (or p1's silence, as long), then acts on p0's share.
         loop.on_observation(observation(2, actions[0].action))
         loop.on_policy(search("p0", 2, 4, 0))
-        waited = _wait_for(actions, 2, 10.0)
-        assert len(actions) == 2, "the actor waited for the silent planner"
-        assert waited >= PLANNER_GONE_AFTER_S * 0.5  # not before p1 fell silent
-        assert metrics.get("budget_timeouts") == 0
-        assert metrics.get("budget_of_planners_heard") == 1
-        # Root 3: p1 still silent, so p0's share is the budget from the start.
-        loop.on_observation(observation(3, actions[1].action))
-        loop.on_policy(search("p0", 3, 3, 1))  # short of its share: not yet
-        time.sleep(0.3)
+        _wait_for(actions, 2, 5.0)
         assert len(actions) == 2
-        loop.on_policy(search("p0", 3, 4, 1))
-        _wait_for(actions, 3, 5.0)
-        assert len(actions) == 3 and metrics.get("budget_timeouts") == 0
+        late = metrics.get("budget_timeouts") + metrics.get("budget_of_planners_heard")
+        assert late == 1
+        # Roots 3 and 4: p1 long silent, so p0's share is the budget from the start; short
+        # of it, the actor waits.
+        for seq in (3, 4):
+            loop.on_observation(observation(seq, actions[-1].action))
+            loop.on_policy(search("p0", seq, 3, seq - 2))
+            time.sleep(0.3)
+            assert len(actions) == seq - 1
+            loop.on_policy(search("p0", seq, 4, seq - 2))
+            _wait_for(actions, seq, 5.0)
+            assert len(actions) == seq
+        assert metrics.get("budget_timeouts") + metrics.get("budget_of_planners_heard") == 3
+        assert metrics.get("budget_of_planners_heard") >= 2
     finally:
         stop.set()
         thread.join(5.0)
 
 
-def test_while_every_planner_is_heard_the_whole_budget_is_waited_for(tmp_path: Path) -> None:
+def test_a_planner_back_within_the_timeout_is_waited_for(tmp_path: Path) -> None:
     metrics, stop, actions = Metrics(), threading.Event(), []
     cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=60.0)
     loop = ActorLoop(cfg, "r", 2, ExperienceLog(tmp_path / "log"), metrics,
@@ -86,14 +89,13 @@ def test_while_every_planner_is_heard_the_whole_budget_is_waited_for(tmp_path: P
         loop.on_observation(observation(1, None))
         loop.on_policy(search("p0", 1, 4, -1))
         loop.on_policy(search("p1", 0, 4, -1))  # p1 heard, still on an older root
-        deadline = time.monotonic() + PLANNER_GONE_AFTER_S * 0.75
-        while time.monotonic() < deadline:
-            loop.on_policy(search("p1", 0, 4, -1))  # p1 keeps talking about root 0
-            time.sleep(0.1)
-        assert actions == []  # half the budget, and p1 alive: wait
+        time.sleep(1.0)  # as a restarted planner warming up
+        assert actions == []  # half the budget and p1 not gone: wait
         loop.on_policy(search("p1", 1, 4, -1))
         _wait_for(actions, 1, 5.0)
-        assert len(actions) == 1 and metrics.get("budget_of_planners_heard") == 0
+        assert len(actions) == 1
+        assert metrics.get("budget_of_planners_heard") == 0
+        assert metrics.get("budget_timeouts") == 0
     finally:
         stop.set()
         thread.join(5.0)
