@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -37,15 +39,26 @@ def _wait_for(actions: list[Action], n: int, within_s: float) -> float:
     return time.monotonic() - started
 
 
-def test_a_planner_silent_past_the_timeout_is_taken_as_gone(tmp_path: Path) -> None:
+@contextmanager
+def _budgeted_loop(tmp_path: Path, budget_timeout_s: float
+                   ) -> Iterator[tuple[ActorLoop, Metrics, list[Action]]]:
+    """A budgeted actor (8 rollouts a step) running on its own thread, and what it acts."""
     metrics, stop, actions = Metrics(), threading.Event(), []
-    cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=1.0)
+    cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=budget_timeout_s)
     loop = ActorLoop(cfg, "r", 2, ExperienceLog(tmp_path / "log"), metrics,
                      publish_action=actions.append,
                      send_experience=ExperienceSender(lambda batch: None, 0.0), stop=stop)
     thread = threading.Thread(target=loop.run_budgeted, daemon=True)
     thread.start()
     try:
+        yield loop, metrics, actions
+    finally:
+        stop.set()
+        thread.join(5.0)
+
+
+def test_a_planner_silent_past_the_timeout_is_taken_as_gone(tmp_path: Path) -> None:
+    with _budgeted_loop(tmp_path, budget_timeout_s=1.0) as (loop, metrics, actions):
         # Both planners search root 1, 4 rollouts each: the budget of 8 is met at once.
         loop.on_observation(observation(1, None))
         loop.on_policy(search("p0", 1, 4, -1))
@@ -72,20 +85,10 @@ def test_a_planner_silent_past_the_timeout_is_taken_as_gone(tmp_path: Path) -> N
             assert len(actions) == seq
         assert metrics.get("budget_timeouts") + metrics.get("budget_of_planners_heard") == 3
         assert metrics.get("budget_of_planners_heard") >= 2
-    finally:
-        stop.set()
-        thread.join(5.0)
 
 
 def test_a_planner_back_within_the_timeout_is_waited_for(tmp_path: Path) -> None:
-    metrics, stop, actions = Metrics(), threading.Event(), []
-    cfg = ActorConfig(rate_hz=10.0, rollouts=8, budget_timeout_s=60.0)
-    loop = ActorLoop(cfg, "r", 2, ExperienceLog(tmp_path / "log"), metrics,
-                     publish_action=actions.append,
-                     send_experience=ExperienceSender(lambda batch: None, 0.0), stop=stop)
-    thread = threading.Thread(target=loop.run_budgeted, daemon=True)
-    thread.start()
-    try:
+    with _budgeted_loop(tmp_path, budget_timeout_s=60.0) as (loop, metrics, actions):
         loop.on_observation(observation(1, None))
         loop.on_policy(search("p0", 1, 4, -1))
         loop.on_policy(search("p1", 0, 4, -1))  # p1 heard, still on an older root
@@ -96,6 +99,3 @@ def test_a_planner_back_within_the_timeout_is_waited_for(tmp_path: Path) -> None
         assert len(actions) == 1
         assert metrics.get("budget_of_planners_heard") == 0
         assert metrics.get("budget_timeouts") == 0
-    finally:
-        stop.set()
-        thread.join(5.0)
