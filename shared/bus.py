@@ -198,8 +198,7 @@ class Bus:
             try:
                 params = dict(parse_qsl(str(query.parameters).replace(";", "&")))
                 for msg in handler(params):
-                    query.reply(query.key_expr,
-                                encode(msg if isinstance(msg, dict) else msg.model_dump()))
+                    query.reply(query.key_expr, encode_message(msg))
             except Exception as exc:  # noqa: BLE001
                 self.metrics.inc("query_errors")
                 self._ratelog.warning("query error", f"{type(exc).__name__}: {exc}")
@@ -264,16 +263,21 @@ class Bus:
             pass
 
 
+def encode_message(msg: Message | dict[str, Any]) -> bytes:
+    """The payload of a message, or of its wire form already built
+    (``shared.messages.*_wire``)."""
+    return encode(msg if isinstance(msg, dict) else msg.model_dump())
+
+
 class Publisher:
     def __init__(self, pub: zenoh.Publisher, metrics: Metrics) -> None:
         self._pub = pub
         self._metrics = metrics
 
     def put(self, msg: Message | dict[str, Any]) -> None:
-        """A message, or its wire form already built (``shared.messages.*_wire``)."""
         started = time.perf_counter()
         try:
-            self._pub.put(encode(msg if isinstance(msg, dict) else msg.model_dump()))
+            self._pub.put(encode_message(msg))
             self._metrics.observe("put_ms", (time.perf_counter() - started) * 1e3)
         except zenoh.ZError:
             # The bus is down (router restarting); the caller's own logic recovers.
